@@ -1,0 +1,1 @@
+"""rovid: robot daemon for Robotic Visual Instructions."""

@@ -1,0 +1,5 @@
+import sys
+
+from rovid.cli import main
+
+sys.exit(main())

@@ -1,0 +1,65 @@
+"""The ``rovid`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from drivers.errors import DriverError
+
+log = logging.getLogger("rovid")
+
+
+def _add_cell_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=("sim", "real"), default="sim", help="sim (pybullet) or real hardware")
+    p.add_argument("--config", metavar="FILE", help="cell.toml (required for --backend real)")
+    p.add_argument("--arm", choices=("xarm6", "ur5", "dual"), help="sim only: which shipped sim cell (default xarm6)")
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from rovid.backends import build_cell, resolve_config
+    from rovid.console import print_json, stdout_to_stderr
+    from rovid.doctor import print_report, run_doctor
+
+    with stdout_to_stderr():
+        report = run_doctor(build_cell(resolve_config(args.backend, args.config, args.arm)))
+    if args.json:
+        print_json(report)
+    else:
+        print_report(report)
+    return 0 if report["ok"] else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rovid", description="rovid: command a robot arm by drawing on its camera image.")
+    parser.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    doctor = sub.add_parser("doctor", help="connect to every arm and camera, read once, print a health table")
+    _add_cell_args(doctor)
+    doctor.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    doctor.set_defaults(func=cmd_doctor)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rovid.logs import setup_logging
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except DriverError as e:
+        print(f"rovid {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

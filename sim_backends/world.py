@@ -1,0 +1,176 @@
+"""The shared pybullet world of a sim cell, its clock, and its ground truth.
+
+One ``SimWorld`` per cell (kept in the cell context under ``"sim.world"``); its arms and
+cameras open it on connect and release it on close. Time advances only when someone sleeps
+on the ``SimClock`` (or an arm blocks in stop / gripper), in whole physics steps, so a run
+is faster than real time unless ``realtime = true``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pybullet as p
+
+from drivers.cell import Cell, CellContext
+from drivers.config import build_device_config, DeviceSpec
+from drivers.errors import ConfigError, ConnectionLost
+from drivers.poses import Pose, make_pose, quat_to_matrix
+from sim_backends.scene import Scene, build_tabletop
+
+log = logging.getLogger(__name__)
+WORLD_KEY = "sim.world"
+
+
+@dataclass(frozen=True)
+class SimWorldConfig:
+    """The ``[sim]`` section: ``seed`` picks the layout; physics at ``physics_hz`` [Hz]."""
+
+    seed: int = 0
+    scene: str = "tabletop"
+    objects: int = 4
+    distractors: int = 2
+    drawer: bool = True
+    physics_hz: float = 240.0
+    solver_iterations: int = 80
+    realtime: bool = False
+
+    def __post_init__(self) -> None:
+        if self.scene not in ("tabletop", "empty"):
+            raise ConfigError(f"scene: '{self.scene}' is not a sim scene (tabletop, empty)")
+        if self.physics_hz < 240:
+            raise ConfigError(f"physics_hz: {self.physics_hz} is below 240 Hz, too coarse for grasping")
+        if not 0 <= self.objects <= 6 or not 0 <= self.distractors <= 6:
+            raise ConfigError(f"objects / distractors: {self.objects} / {self.distractors} must be 0..6")
+
+
+class SimWorld:
+    """A headless (DIRECT) pybullet world. Thread-safe: one lock guards the client."""
+
+    def __init__(self, config: SimWorldConfig):
+        self.config = config
+        self.dt = 1.0 / config.physics_hz
+        self.lock = threading.RLock()
+        self.client = -1
+        self.scene: Scene | None = None
+        self._users = 0
+        self._steps = 0
+        self._wall_start = 0.0
+
+    @classmethod
+    def of(cls, context: CellContext) -> "SimWorld":
+        """The world of this cell, made on first use from its ``[sim]`` section."""
+        def make() -> "SimWorld":
+            spec = DeviceSpec("section", "sim", "sim", context.section("sim"))
+            world = cls(build_device_config(SimWorldConfig, spec, context.config.source))
+            context.provide_clock(SimClock(world), owner="sim")
+            return world
+        return context.shared(WORLD_KEY, make)
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s] since the world opened."""
+        return self._steps * self.dt
+
+    @property
+    def is_open(self) -> bool:
+        return self.client >= 0
+
+    def acquire(self) -> None:
+        """Open the world (first user builds the scene)."""
+        with self.lock:
+            if self._users == 0:
+                self._open()
+            self._users += 1
+
+    def release(self) -> None:
+        """Drop one user; the last one disconnects pybullet."""
+        with self.lock:
+            self._users = max(0, self._users - 1)
+            if self._users == 0 and self.client >= 0:
+                p.disconnect(self.client)
+                self.client, self.scene = -1, None
+
+    def _open(self) -> None:
+        self.client = p.connect(p.DIRECT)
+        if self.client < 0:
+            raise ConnectionLost("pybullet could not open a DIRECT physics client")
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSolverIterations=self.config.solver_iterations, physicsClientId=self.client)
+        self._steps, self._wall_start = 0, time.monotonic()
+        if self.config.scene == "tabletop":
+            self.scene = build_tabletop(self.client, self.config.seed, n_objects=self.config.objects,
+                                        n_distractors=self.config.distractors, drawer=self.config.drawer)
+        else:
+            self.scene = build_tabletop(self.client, self.config.seed, n_objects=0, n_distractors=0, drawer=False)
+        self.settle(0.3)
+        log.info("sim world open: seed %d, %d objects", self.config.seed, len(self.scene.objects))
+
+    def require_open(self, who: str) -> int:
+        if self.client < 0:
+            raise ConnectionLost(f"{who}: the sim world is not open (connect the device first)")
+        return self.client
+
+    def advance_to(self, t: float) -> None:
+        """Step physics until ``time >= t`` (whole steps); paces to the wall clock if realtime."""
+        with self.lock:
+            client = self.require_open("sim clock")
+            n = int(np.ceil((t - self.time) / self.dt - 1e-9))
+            for _ in range(max(0, n)):
+                p.stepSimulation(physicsClientId=client)
+                self._steps += 1
+        if self.config.realtime:
+            lag = self._wall_start + self.time - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+
+    def settle(self, seconds: float) -> None:
+        """Advance ``seconds`` of simulated time."""
+        self.advance_to(self.time + seconds)
+
+    # -- ground truth (tests and benchmarks only; a real cell cannot know these) ---------
+    def body_pose(self, body: int) -> Pose:
+        """World pose of a body's base."""
+        pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=self.require_open("ground truth"))
+        return make_pose(quat_to_matrix(quat), pos)
+
+    def object_poses(self) -> dict[str, Pose]:
+        """World poses of every named object."""
+        return {name: self.body_pose(b) for name, b in (self.scene.objects if self.scene else {}).items()}
+
+    def drawer_opening(self) -> float:
+        """How far the drawer is open [m] (0 = closed)."""
+        if self.scene is None or self.scene.drawer is None:
+            raise ConfigError("this sim scene has no drawer")
+        return float(p.getJointState(self.scene.drawer, 0, physicsClientId=self.client)[0])
+
+    def add_body(self, **kwargs: Any) -> int:
+        """Load a URDF into the world (``p.loadURDF`` keyword arguments)."""
+        with self.lock:
+            return p.loadURDF(physicsClientId=self.require_open("add_body"), **kwargs)
+
+
+class SimClock:
+    """The cell clock of a sim cell: sleeping advances the physics."""
+
+    def __init__(self, world: SimWorld):
+        self.world = world
+
+    def now(self) -> float:
+        return self.world.time
+
+    def sleep_until(self, t: float) -> None:
+        self.world.advance_to(t)
+
+
+def world_of(cell: Cell) -> SimWorld:
+    """The sim world behind a cell, for ground truth in tests and benchmarks."""
+    world = cell.context.lookup(WORLD_KEY)
+    if world is None:
+        raise ConfigError(f"cell {cell.name} has no sim devices")
+    return world
