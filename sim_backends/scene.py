@@ -156,6 +156,6 @@ def _drawer(client: int, position: tuple[float, float]) -> int:
         physicsClientId=client,
     )
     p.changeDynamics(body, 0, jointLowerLimit=0.0, jointUpperLimit=0.18, jointDamping=2.0, lateralFriction=1.0, physicsClientId=client)
-    # Let the drawer slide freely (no default velocity motor holding it), with a little friction.
-    p.setJointMotorControl2(body, 0, p.VELOCITY_CONTROL, targetVelocity=0, force=1.0, physicsClientId=client)
+    # A weak velocity motor stands in for the runners' sliding friction (about 4 N).
+    p.setJointMotorControl2(body, 0, p.VELOCITY_CONTROL, targetVelocity=0, force=4.0, physicsClientId=client)
     return body
