@@ -55,6 +55,14 @@ class DeviceFactory(Protocol):
     def from_spec(cls, spec: DeviceSpec, context: CellContext) -> Any: ...
 
 
+def _construct(registry: BackendRegistry[Any], spec: DeviceSpec, context: CellContext) -> Any:
+    try:
+        device_class = registry.resolve(spec.type)
+    except ConfigError as e:
+        raise ConfigError(f"{context.config.source} {spec.where}: {e}") from e
+    return device_class.from_spec(spec, context)
+
+
 class Cell:
     """Named arms and cameras with their extrinsics. ``connect()`` opens all of them."""
 
@@ -69,8 +77,8 @@ class Cell:
     def build(cls, config: CellConfig, arm_types: BackendRegistry[Arm], camera_types: BackendRegistry[Camera]) -> "Cell":
         """Construct every device (no I/O)."""
         context = CellContext(config)
-        arms = {n: arm_types.resolve(s.type).from_spec(s, context) for n, s in config.arms.items()}
-        cameras = {n: camera_types.resolve(s.type).from_spec(s, context) for n, s in config.cameras.items()}
+        arms = {n: _construct(arm_types, s, context) for n, s in config.arms.items()}
+        cameras = {n: _construct(camera_types, s, context) for n, s in config.cameras.items()}
         return cls(config, arms, cameras, context)
 
     @property

@@ -93,8 +93,10 @@ def parse_cell_config(data: dict[str, Any], source: str = "<dict>") -> CellConfi
     """Validate a cell config already parsed from TOML."""
     data = dict(data)
     name = data.pop("name", None)
-    if not isinstance(name, str):
+    if name is None:
         raise ConfigError(f"{source}: top-level 'name' (a string, e.g. name = \"lab1\") is missing")
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: top-level 'name' must be a string, got {type(name).__name__} {name!r}")
     arms = _devices(data.pop("arms", {}), "arm", source)
     camera_tables = data.pop("cameras", {})
     extrinsics: dict[tuple[str, str], Pose] = {}

@@ -99,6 +99,8 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) 
     """Pose of an OpenCV-convention camera at ``eye`` whose optical axis points at ``target``."""
     eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
     z = target - eye
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError(f"look_at: eye and target are the same point {eye.tolist()}")
     z /= np.linalg.norm(z)
     x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:

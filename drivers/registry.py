@@ -40,8 +40,16 @@ class BackendRegistry(Generic[D]):
         if type_name not in self._targets:
             raise ConfigError(f"unknown {self.kind} type '{type_name}'; known types: {self.types}")
         module_name, _, attr = self._targets[type_name].partition(":")
-        module = importlib.import_module(module_name)
-        return getattr(module, attr)
+        try:
+            module = importlib.import_module(module_name)
+        except MissingDependency:
+            raise
+        except ImportError as e:
+            raise MissingDependency(f"{self.kind} type '{type_name}': cannot import {module_name}: {e}") from e
+        try:
+            return getattr(module, attr)
+        except AttributeError as e:
+            raise ConfigError(f"{self.kind} type '{type_name}': {module_name} has no class {attr}") from e
 
 
 def require_sdk(module: str, *, package: str, extra: str, backend: str) -> Any:
