@@ -46,6 +46,11 @@ class ArmKinematics:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.tip].homogeneous.copy()
 
+    def manipulability(self, q: NDArray[np.float64]) -> float:
+        """Yoshikawa manipulability sqrt(det(J J^T)) of the tip at ``q`` (0 at a singularity)."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.tip, pin.LOCAL_WORLD_ALIGNED)
+        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
     def ik(
         self,
         target: Pose,
