@@ -31,6 +31,19 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     return 0 if report["ok"] else 1
 
 
+def cmd_bench_control(args: argparse.Namespace) -> int:
+    from rovid.bench_control import print_control_report, run_control_bench
+    from rovid.console import print_json, stdout_to_stderr
+
+    with stdout_to_stderr():
+        report = run_control_bench(args.rate, args.seconds, args.arm, busy=not args.idle)
+    if args.json:
+        print_json(report)
+    else:
+        print_control_report(report)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rovid", description="rovid: command a robot arm by drawing on its camera image.")
     parser.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
@@ -40,6 +53,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_cell_args(doctor)
     doctor.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     doctor.set_defaults(func=cmd_doctor)
+
+    bench = sub.add_parser("bench", help="measure a part of rovid and print numbers (and --json)")
+    benches = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    control = benches.add_parser("control", help="the control loop on the sim cell, in real time, other core busy")
+    control.add_argument("--rate", type=float, default=20.0, help="control rate [Hz] (20, 50, 100 or 125)")
+    control.add_argument("--seconds", type=float, default=10.0, help="how long to run [s]")
+    control.add_argument("--arm", choices=("xarm6", "ur5"), default="xarm6")
+    control.add_argument("--idle", action="store_true", help="leave the other core idle")
+    control.add_argument("--json", action="store_true")
+    control.set_defaults(func=cmd_bench_control)
+
+    from rovid.keypoints_cli import add_bench_keypoints_parser, add_keypoints_parser, run_bench_keypoints, run_keypoints
+
+    add_keypoints_parser(sub).set_defaults(func=run_keypoints)
+    add_bench_keypoints_parser(benches).set_defaults(func=run_bench_keypoints)
     return parser
 
 

@@ -32,6 +32,7 @@ from rovid.motion import GripperAction, MotionStep, Segment, Waypoint, keypoint_
 from rovid.safety import SafetyLimits, SafetyMonitor, SafetyViolation
 
 log = logging.getLogger(__name__)
+AXIS_FLOOR = 0.3  # share of a limit every axis keeps when limits are scaled to the direction
 
 
 class MotionAborted(RuntimeError):
@@ -164,7 +165,7 @@ class ControlLoop:
         self._seed(start_pose)
         setpoint = start_pose
         index, waypoints = 0, segment.waypoints
-        self._set_target(waypoints[0], start_pose)
+        self._set_target(waypoints, 0)
         t0, wall0 = self.clock.now(), time.perf_counter()
         deadline_index = 0
         waypoint_deadline = t0 + self.config.segment_timeout
@@ -192,7 +193,7 @@ class ControlLoop:
                     return
                 index += 1
                 waypoint_deadline = self.clock.now() + self.config.segment_timeout
-                self._set_target(waypoints[index], start_pose)
+                self._set_target(waypoints, index)
             if self.clock.now() > waypoint_deadline:
                 raise MotionAborted(f"waypoint {waypoint.label or index} not reached within {self.config.segment_timeout} s "
                                     f"(cost {cost:.4f}, epsilon {waypoint.epsilon})", "timeout")
@@ -225,23 +226,28 @@ class ControlLoop:
         self._inp.current_acceleration = [0.0] * 6
         self._last_result = Result.Working
 
-    def _set_target(self, waypoint: Waypoint, start_pose: Pose) -> None:
-        """Aim Ruckig at ``waypoint``, with per-axis limits scaled to the direction of travel
-        so the Cartesian speed, acceleration and jerk (not each axis) stay within the limits."""
-        target = self._to_vector(waypoint.pose)
-        self._inp.target_position = target
-        self._inp.target_velocity = [0.0] * 6
-        self._inp.target_acceleration = [0.0] * 6
-        travel = np.asarray(target) - np.asarray(self._inp.current_position)
+    def _set_target(self, waypoints: Sequence[Waypoint], index: int) -> None:
+        """Aim Ruckig at ``waypoints[index]`` (to arrive at rest; the loop moves on to the next
+        waypoint as soon as L <= epsilon, so it flows through intermediate ones).
+
+        Velocity limits are scaled per axis to the direction of travel, never below
+        ``AXIS_FLOOR`` of the limit, which keeps the Cartesian speed of a straight move within
+        ``max_speed``. Acceleration and jerk are limited per axis.
+        """
+        target = np.asarray(self._to_vector(waypoints[index].pose))
+        travel = target - np.asarray(self._inp.current_position)
         scale = np.ones(6)
         for part in (slice(0, 3), slice(3, 6)):
             norm = np.linalg.norm(travel[part])
             if norm > 1e-9:
-                scale[part] = np.maximum(np.abs(travel[part]) / norm, 0.02)
+                scale[part] = np.maximum(np.abs(travel[part]) / norm, AXIS_FLOOR)
         lim = self.limits
         self._inp.max_velocity = (np.array([lim.max_speed] * 3 + [lim.max_rot_speed] * 3) * scale).tolist()
-        self._inp.max_acceleration = (np.array([lim.max_acceleration] * 3 + [lim.max_rot_acceleration] * 3) * scale).tolist()
-        self._inp.max_jerk = (np.array([lim.max_jerk] * 3 + [lim.max_rot_jerk] * 3) * scale).tolist()
+        self._inp.max_acceleration = [lim.max_acceleration] * 3 + [lim.max_rot_acceleration] * 3
+        self._inp.max_jerk = [lim.max_jerk] * 3 + [lim.max_rot_jerk] * 3
+        self._inp.target_position = target.tolist()
+        self._inp.target_velocity = [0.0] * 6
+        self._inp.target_acceleration = [0.0] * 6
 
     def _next_setpoint(self) -> Pose:
         t = time.perf_counter()

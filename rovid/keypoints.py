@@ -1,0 +1,978 @@
+"""Keypoints from RoVI sketches: arrows (tail, shaft waypoints, head) and circles, per step.
+
+Three inputs: (a) a camera frame with the sketch drawn onto it (PNG/JPEG, RGB or RGBA),
+(b) the sketch layer alone on a transparent background (RGBA), (c) vector strokes as JSON
+{"width", "height", "strokes": [{"color": [r, g, b], "width": px, "points": [[x, y, t], ...]}]}.
+Each is reduced to one binary ink mask per palette colour (hue families for (a), the alpha
+channel for (b), the strokes rasterised exactly for (c)); every mask is then parsed the same
+way: skeleton -> graph of stroke pieces -> circles, heads, shafts, digits.
+
+Pixels: x right, y down; a pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is (i+.5, j+.5).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from rovid.instruction import (
+    DEFAULT_PALETTE,
+    Arrow,
+    Circle,
+    ImageFormatError,
+    Instruction,
+    KeypointWarning,
+    NoSymbolsError,
+    Palette,
+    PaletteEntry,
+    Point,
+    Region,
+    Step,
+    Symbol,
+)
+from rovid.sketch_synth import StrokePath, render_layer, resample_polyline
+
+
+@dataclass(frozen=True)
+class KeypointConfig:
+    """Tunables of the extractor, pixels unless stated.
+
+    waypoint_spacing_px: arc length between resampled shaft waypoints.
+    min_ink_area_px: ink components smaller than this are noise.
+    max_stroke_width_px: components whose typical thickness exceeds this are objects, not ink.
+    min_circle_coverage_deg: the angle a stroke must sweep around its centre to be a circle.
+    digit_max_size_px: the largest digit (1 or 2) written beside a symbol for the arm.
+    strict: raise the first warning as an error instead of returning it.
+    """
+
+    palette: Palette = DEFAULT_PALETTE
+    waypoint_spacing_px: float = 15.0
+    min_ink_area_px: int = 20
+    max_stroke_width_px: float = 18.0
+    min_circle_coverage_deg: float = 290.0
+    digit_max_size_px: float = 34.0
+    strict: bool = False
+
+    def __post_init__(self) -> None:
+        if self.waypoint_spacing_px <= 0:
+            raise ValueError(f"KeypointConfig.waypoint_spacing_px must be > 0, got {self.waypoint_spacing_px}")
+        if not 180.0 <= self.min_circle_coverage_deg <= 360.0:
+            raise ValueError(f"KeypointConfig.min_circle_coverage_deg must be in [180, 360], got {self.min_circle_coverage_deg}")
+
+
+# ---------------------------------------------------------------- inputs -> ink masks
+
+
+@dataclass(frozen=True)
+class InkMasks:
+    """One uint8 0/1 mask per palette colour name, the image size, and input-level warnings."""
+
+    width: int
+    height: int
+    masks: dict[str, np.ndarray]
+    warnings: tuple[KeypointWarning, ...] = ()
+
+
+def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
+    """Ink masks of a camera frame with a sketch on it, by hue family, saturation and value."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
+    hue = hsv[..., 0].astype(np.int16)
+    sat = hsv[..., 1]
+    bright = (sat >= palette.min_saturation * 255) & (hsv[..., 2] >= palette.min_value * 255)
+    tol = palette.hue_tolerance_deg * 256.0 / 360.0
+    masks = {}
+    for entry in palette.entries:
+        near = np.zeros(hue.shape, bool)
+        for h in entry.hues_deg:
+            ref = int(round(h * 256.0 / 360.0)) % 256
+            near |= np.abs((hue - ref + 128) % 256 - 128) <= tol
+        mask = (near & bright & (sat <= entry.max_saturation * 255)).astype(np.uint8)
+        masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    h, w = rgb.shape[:2]
+    return InkMasks(w, h, masks)
+
+
+def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
+    """Exact ink masks of a sketch layer on transparency: ink is alpha >= 50%, colour per pixel."""
+    ink = rgba[..., 3] >= 128
+    h, w = rgba.shape[:2]
+    rgb = np.ascontiguousarray(rgba[..., :3])
+    colours, inverse = np.unique(rgb[ink].reshape(-1, 3), axis=0, return_inverse=True)
+    label = np.full(len(colours), -1)
+    names = [e.name for e in palette.entries]
+    for i, c in enumerate(colours):
+        entry = palette.classify_rgb(tuple(int(v) for v in c))
+        label[i] = -1 if entry is None else names.index(entry.name)
+    per_pixel = np.full((h, w), -2, np.int32)
+    per_pixel[ink] = label[inverse.ravel()]
+    masks = {n: (per_pixel == i).astype(np.uint8) for i, n in enumerate(names)}
+    warnings = _unknown_ink_warnings((per_pixel == -1).astype(np.uint8), rgb)
+    return InkMasks(w, h, masks, warnings)
+
+
+def masks_from_strokes(doc: dict[str, Any], palette: Palette) -> InkMasks:
+    """Exact ink masks of tablet strokes, each stroke rasterised with its own width."""
+    width, height, strokes = _parse_stroke_doc(doc)
+    by_name: dict[str, list[StrokePath]] = {e.name: [] for e in palette.entries}
+    warnings = []
+    for s in strokes:
+        entry = palette.classify_rgb(s.color)
+        if entry is None:
+            warnings.append(KeypointWarning("unknown_colour", f"stroke colour {list(s.color)} is in no palette hue family "
+                                            f"({', '.join(e.name for e in palette.entries)}); the stroke is ignored",
+                                            _points_region(s.points, s.widths.max(), width, height)))
+            continue
+        by_name[entry.name].append(s)
+    masks = {n: (render_layer(ss, width, height)[..., 3] >= 128).astype(np.uint8) for n, ss in by_name.items()}
+    return InkMasks(width, height, masks, tuple(warnings))
+
+
+def _parse_stroke_doc(doc: dict[str, Any]) -> tuple[int, int, list[StrokePath]]:
+    try:
+        width, height = int(doc["width"]), int(doc["height"])
+        strokes = []
+        for i, s in enumerate(doc["strokes"]):
+            pts = np.asarray(s["points"], dtype=np.float64)
+            if pts.ndim != 2 or pts.shape[1] < 2 or len(pts) == 0:
+                raise ImageFormatError(f"stroke {i}: points must be a non-empty list of [x, y, t]")
+            times = pts[:, 2] if pts.shape[1] > 2 else np.zeros(len(pts))
+            color = tuple(int(c) for c in s["color"])
+            widths = np.full(len(pts), float(s["width"]))
+            strokes.append(StrokePath(pts[:, :2], widths, times, color, bool(s.get("fill", False))))
+    except (KeyError, TypeError, ValueError) as e:
+        if isinstance(e, ImageFormatError):
+            raise
+        raise ImageFormatError(f"vector-stroke JSON is malformed ({e!r}); expected "
+                               '{"width", "height", "strokes": [{"color", "width", "points"}]}') from e
+    if width <= 0 or height <= 0:
+        raise ImageFormatError(f"vector-stroke JSON: width and height must be positive, got {width}x{height}")
+    return width, height, strokes
+
+
+def _unknown_ink_warnings(unknown: np.ndarray, rgb: np.ndarray) -> tuple[KeypointWarning, ...]:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(unknown, connectivity=8)
+    out = []
+    for i in range(1, n):
+        x, y, w, h, area = stats[i]
+        if area < 20:
+            continue
+        colour = np.median(rgb[labels == i], axis=0).astype(int).tolist()
+        out.append(KeypointWarning("unknown_colour", f"ink of colour {colour} is in no palette hue family; ignored",
+                                   Region(int(x), int(y), int(x + w), int(y + h))))
+    return tuple(out)
+
+
+def _points_region(points: np.ndarray, width: float, w: int, h: int) -> Region:
+    pad = width / 2 + 1
+    return Region(max(0, int(points[:, 0].min() - pad)), max(0, int(points[:, 1].min() - pad)),
+                  min(w, int(math.ceil(points[:, 0].max() + pad))), min(h, int(math.ceil(points[:, 1].max() + pad))))
+
+
+def load_masks(source: str | Path | np.ndarray | dict[str, Any], palette: Palette = DEFAULT_PALETTE) -> InkMasks:
+    """Ink masks of any input form: a file path (PNG, JPEG, JSON), an RGB/RGBA array, a stroke dict.
+
+    Arrays are RGB(A) uint8. An RGBA image is a sketch layer when a tenth or more of it is
+    transparent; otherwise its alpha is ignored and it is treated as a camera frame.
+    """
+    if isinstance(source, dict):
+        return masks_from_strokes(source, palette)
+    if isinstance(source, (str, Path)):
+        source = _read_file(Path(source))
+        if isinstance(source, dict):
+            return masks_from_strokes(source, palette)
+    img = np.asarray(source)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ImageFormatError(f"expected an (H, W, 3|4) uint8 RGB(A) image, got {img.shape} {img.dtype}")
+    if img.shape[2] == 4 and np.mean(img[..., 3] < 250) >= 0.1:
+        return masks_from_layer(img, palette)
+    return masks_from_rgb(np.ascontiguousarray(img[..., :3]), palette)
+
+
+def _read_file(path: Path) -> np.ndarray | dict[str, Any]:
+    if not path.is_file():
+        raise ImageFormatError(f"no such file: {path}")
+    if path.suffix.lower() == ".json":
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ImageFormatError(f"{path} is not valid JSON: {e}") from e
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.ndim not in (2, 3):
+        raise ImageFormatError(f"{path} could not be read as a PNG or JPEG image")
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if img.dtype != np.uint8:
+        img = (img / 257).astype(np.uint8)
+    code = cv2.COLOR_BGRA2RGBA if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
+    return cv2.cvtColor(img, code)
+
+
+# ---------------------------------------------------------------- skeleton
+
+
+def _zhang_suen_lut(first: bool) -> np.ndarray:
+    lut = np.zeros(256, bool)
+    for code in range(256):
+        p = [(code >> i) & 1 for i in range(8)]  # P2 (N), P3 (NE), ... P9 (NW), clockwise
+        b = sum(p)
+        a = sum(1 for i in range(8) if p[i] == 0 and p[(i + 1) % 8] == 1)
+        p2, _, p4, _, p6, _, p8, _ = p
+        cond = (p2 * p4 * p6 == 0 and p4 * p6 * p8 == 0) if first else (p2 * p4 * p8 == 0 and p2 * p6 * p8 == 0)
+        lut[code] = 2 <= b <= 6 and a == 1 and cond
+    return lut
+
+
+def _redundant_lut() -> np.ndarray:
+    """Pixels whose set neighbours form one 8-connected group and that are not line ends."""
+    lut = np.zeros(256, bool)
+    for code in range(256):
+        p = [(code >> i) & 1 for i in range(8)]
+        if sum(p) < 2:
+            continue
+        parent = list(range(8))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                i = parent[i]
+            return i
+
+        for i in range(8):
+            for j in ((i + 1) % 8, (i + 2) % 8) if i % 2 == 0 else ((i + 1) % 8,):
+                if p[i] and p[j]:
+                    parent[find(i)] = find(j)
+        lut[code] = len({find(i) for i in range(8) if p[i]}) == 1
+    return lut
+
+
+_ZS1, _ZS2, _REDUNDANT = _zhang_suen_lut(True), _zhang_suen_lut(False), _redundant_lut()
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
+
+
+def _offsets(width: int) -> np.ndarray:
+    """Flat-index offsets of N, NE, E, SE, S, SW, W, NW in a row-major image of this width."""
+    return np.array([-width, -width + 1, 1, width + 1, width, width - 1, -1, -width - 1])
+
+
+def _codes(flat: np.ndarray, idx: np.ndarray, offs: np.ndarray) -> np.ndarray:
+    code = np.zeros(len(idx), np.uint8)
+    for bit, off in enumerate(offs):
+        code |= flat[idx + off] << bit
+    return code
+
+
+def thin(mask: np.ndarray) -> np.ndarray:
+    """One-pixel-wide 8-connected skeleton of a 0/1 mask (Zhang-Suen, then corner clean-up).
+
+    The mask must have a zero border of at least one pixel.
+    """
+    flat = mask.astype(np.uint8).ravel().copy()
+    offs = _offsets(mask.shape[1])
+    idx = np.flatnonzero(flat)
+    changed = True
+    while changed:
+        changed = False
+        for lut in (_ZS1, _ZS2):
+            kill = lut[_codes(flat, idx, offs)]
+            if kill.any():
+                flat[idx[kill]] = 0
+                idx = idx[~kill]
+                changed = True
+    for i in idx[_REDUNDANT[_codes(flat, idx, offs)]]:
+        code = 0
+        for bit, off in enumerate(offs):
+            code |= int(flat[i + off]) << bit
+        if _REDUNDANT[code]:
+            flat[i] = 0
+    return flat.reshape(mask.shape)
+
+
+# ---------------------------------------------------------------- stroke graph
+
+
+@dataclass
+class Node:
+    """A graph node in crop pixel coordinates: a line end, a junction, or a thick blob."""
+
+    kind: str  # "end", "junction", "blob"
+    xy: np.ndarray
+    blob: np.ndarray | None = None  # for blobs: (N, 2) x, y of the blob's pixels
+
+
+@dataclass
+class Edge:
+    """A chain of skeleton pixels (N, 2) x, y from node a to node b."""
+
+    a: int
+    b: int
+    pts: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(np.hypot(*np.diff(self.pts, axis=0).T).sum()) if len(self.pts) > 1 else 0.0
+
+    def from_node(self, n: int) -> np.ndarray:
+        """Points ordered starting at node n."""
+        return self.pts if self.a == n else self.pts[::-1]
+
+
+@dataclass
+class Graph:
+    nodes: list[Node]
+    edges: list[Edge]
+    half_width: float
+
+    def incident(self, n: int) -> list[int]:
+        return [i for i, e in enumerate(self.edges) if e.a == n or e.b == n]
+
+    def other(self, e: int, n: int) -> int:
+        edge = self.edges[e]
+        return edge.b if edge.a == n else edge.a
+
+
+def _blob_regions(comp: np.ndarray, dt: np.ndarray, hw: float) -> list[np.ndarray]:
+    """Parts of the component much thicker than its strokes (filled heads, tail dots)."""
+    rho = 1.8 * hw + 0.9
+    core = (dt > rho).astype(np.uint8)
+    if not core.any():
+        return []
+    k = int(math.ceil(rho))
+    opened = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))) & comp
+    n, labels = cv2.connectedComponents(opened, connectivity=8)
+    return [labels == i for i in range(1, n) if np.count_nonzero(labels == i) >= 12]
+
+
+def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
+    """Typical half-width (px) of the strokes in a component: the commonest ridge height of its
+    distance transform (heads, dots and objects spread out, shafts pile up), less the half
+    pixel by which the transform overshoots the ink's edge."""
+    ridge = (dt >= cv2.dilate(dt, np.ones((3, 3), np.uint8))) & (comp > 0)
+    vals = dt[ridge]
+    if len(vals) == 0:
+        return 1.0
+    hist = np.bincount(np.round(vals * 2).astype(int))
+    return max(1.0, hist.argmax() / 2.0 - 0.5)
+
+
+def remove_objects(comp: np.ndarray, dt: np.ndarray, hw: float) -> np.ndarray:
+    """The component without parts far thicker than any head or dot (objects of the ink's hue)."""
+    rho = max(7.0, 3.8 * hw + 1.0)
+    core = (dt > rho).astype(np.uint8)
+    if not core.any():
+        return comp
+    k = int(math.ceil(rho)) + 2
+    thick = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    return comp & (1 - thick)
+
+
+def build_graph(comp: np.ndarray, hw: float) -> Graph:
+    """The stroke graph of one ink component (0/1 crop with a zero border of >= 2 px).
+
+    hw is the strokes' half-width in pixels (see stroke_half_width).
+    """
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    skel = thin(comp)
+    blobs = _blob_regions(comp, dt, hw)
+    h, w = comp.shape
+    node_of = np.full(h * w, -1, np.int32)
+    nodes: list[Node] = []
+    for region in blobs:
+        ys, xs = np.nonzero(region)
+        nodes.append(Node("blob", np.array([xs.mean() + 0.5, ys.mean() + 0.5]), np.stack([xs + 0.5, ys + 0.5], 1)))
+        grown = cv2.dilate(region.astype(np.uint8), np.ones((3, 3), np.uint8)).ravel() > 0
+        node_of[grown & (skel.ravel() > 0)] = len(nodes) - 1
+    flat = skel.ravel()
+    offs = _offsets(w)
+    idx = np.flatnonzero(flat)
+    deg = _POPCOUNT[_codes(flat, idx, offs)]
+    _add_point_nodes(nodes, node_of, idx[(deg == 1) & (node_of[idx] < 0)], w, "end")
+    junction = np.zeros(h * w, np.uint8)
+    junction[idx[(deg >= 3) & (node_of[idx] < 0)]] = 1
+    n, labels = cv2.connectedComponents(junction.reshape(h, w), connectivity=8)
+    lab = labels.ravel()
+    for j in range(1, n):
+        pix = np.flatnonzero(lab == j)
+        node_of[pix] = len(nodes)
+        nodes.append(Node("junction", np.array([(pix % w).mean() + 0.5, (pix // w).mean() + 0.5])))
+    edges = _trace_edges(flat, idx, node_of, offs, w, nodes)
+    return Graph(nodes, edges, hw)
+
+
+def _add_point_nodes(nodes: list[Node], node_of: np.ndarray, pix: np.ndarray, w: int, kind: str) -> None:
+    for p in pix:
+        node_of[p] = len(nodes)
+        nodes.append(Node(kind, np.array([p % w + 0.5, p // w + 0.5])))
+
+
+def _trace_edges(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: np.ndarray, w: int,
+                 nodes: list[Node]) -> list[Edge]:
+    """Walk every chain of skeleton pixels between nodes; node-free loops get a node of their own."""
+    visited = np.zeros(len(flat), bool)
+    edges: list[Edge] = []
+    seen_pairs: set[tuple[int, int]] = set()
+    order = [i for i in idx if node_of[i] >= 0] + [i for i in idx if node_of[i] < 0]
+    for start in order:
+        if node_of[start] < 0:
+            if visited[start]:
+                continue
+            node_of[start] = len(nodes)  # a loop with no node on it
+            nodes.append(Node("junction", np.array([start % w + 0.5, start // w + 0.5])))
+        n0 = node_of[start]
+        for off in offs:
+            nb = start + off
+            if not flat[nb] or visited[nb] or node_of[nb] == n0:
+                continue
+            if node_of[nb] >= 0:
+                key = (min(start, nb), max(start, nb))
+                if key not in seen_pairs:
+                    seen_pairs.add(key)
+                    edges.append(Edge(n0, int(node_of[nb]), _xy(np.array([start, nb]), w)))
+                continue
+            chain = _walk(flat, start, nb, node_of, visited, offs)
+            edges.append(Edge(n0, int(node_of[chain[-1]]), _xy(np.array(chain), w)))
+    return edges
+
+
+def _walk(flat: np.ndarray, start: int, first: int, node_of: np.ndarray, visited: np.ndarray, offs: np.ndarray) -> list[int]:
+    chain = [start, first]
+    visited[first] = True
+    prev, cur = start, first
+    while True:
+        nxt = -1
+        for off in offs:
+            nb = cur + off
+            if nb == prev or not flat[nb]:
+                continue
+            if node_of[nb] >= 0 and (nb != start or len(chain) > 3):
+                chain.append(nb)
+                return chain
+            if not visited[nb] and node_of[nb] < 0 and nxt < 0:
+                nxt = nb
+        if nxt < 0:
+            return chain  # dead end that is not a node (should not happen on a clean skeleton)
+        visited[nxt] = True
+        chain.append(nxt)
+        prev, cur = cur, nxt
+
+
+def _xy(pix: np.ndarray, w: int) -> np.ndarray:
+    return np.stack([pix % w + 0.5, pix // w + 0.5], axis=1).astype(np.float64)
+
+
+def prune(g: Graph) -> None:
+    """Join junctions a few pixels apart, drop short spurs off junctions, then join edges
+    through nodes left with two edges."""
+    _contract_short_links(g, max(3.0, 2.0 * g.half_width + 1.0))
+    spur = max(2.5, 1.6 * g.half_width)
+    for _ in range(2):
+        drop = set()
+        for i, e in enumerate(g.edges):
+            for end, other in ((e.a, e.b), (e.b, e.a)):
+                blob = g.nodes[other].kind == "blob"  # a filled head's corners poke out further
+                if (g.nodes[end].kind == "end" and g.nodes[other].kind != "end"
+                        and e.length < (spur * 1.9 if blob else spur) and (blob or len(g.incident(other)) >= 3)):
+                    drop.add(i)
+        g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
+        _merge_pass_through(g)
+
+
+def _contract_short_links(g: Graph, limit: float) -> None:
+    """A thick stroke's three-way meeting often thins into two junctions joined by a stub."""
+    while True:
+        link = next((i for i, e in enumerate(g.edges) if e.a != e.b and e.length < limit
+                     and g.nodes[e.a].kind != "end" and g.nodes[e.b].kind != "end"), None)
+        if link is None:
+            return
+        keep, gone = g.edges[link].a, g.edges[link].b
+        if g.nodes[gone].kind == "blob":
+            keep, gone = gone, keep
+        if g.nodes[keep].kind != "blob":
+            g.nodes[keep].xy = (g.nodes[keep].xy + g.nodes[gone].xy) / 2
+        del g.edges[link]
+        for e in g.edges:
+            e.a = keep if e.a == gone else e.a
+            e.b = keep if e.b == gone else e.b
+
+
+def _merge_pass_through(g: Graph) -> None:
+    changed = True
+    while changed:
+        changed = False
+        for n, node in enumerate(g.nodes):
+            inc = g.incident(n)
+            if node.kind != "junction" or len(inc) != 2 or inc[0] == inc[1]:
+                continue
+            e1, e2 = g.edges[inc[0]], g.edges[inc[1]]
+            if e1.a == e1.b or e2.a == e2.b:
+                continue
+            a, b = g.other(inc[0], n), g.other(inc[1], n)
+            pts = np.concatenate([e1.from_node(a), e2.from_node(n)])
+            g.edges = [e for i, e in enumerate(g.edges) if i not in inc] + [Edge(a, b, pts)]
+            changed = True
+            break
+
+
+# ---------------------------------------------------------------- geometry helpers
+
+
+@dataclass(frozen=True)
+class EllipseFit:
+    center: np.ndarray
+    radius: float
+    coverage_deg: float
+    residual: float  # RMS of the normalised radial error
+
+
+def fit_ellipse(pts: np.ndarray) -> EllipseFit | None:
+    """Least-squares ellipse through stroke points, with angular coverage and radial residual."""
+    if len(pts) < 8:
+        return None
+    (cx, cy), (d1, d2), ang = cv2.fitEllipse(pts.astype(np.float32))
+    if not (np.isfinite(cx) and np.isfinite(d1) and d1 > 1 and d2 > 1) or max(d1, d2) > 6 * min(d1, d2):
+        return None
+    c = np.array([cx, cy])
+    t = math.radians(ang)
+    rel = pts - c
+    u = rel[:, 0] * math.cos(t) + rel[:, 1] * math.sin(t)
+    v = -rel[:, 0] * math.sin(t) + rel[:, 1] * math.cos(t)
+    r_norm = np.hypot(u / (d1 / 2), v / (d2 / 2))
+    theta = np.arctan2(v / (d2 / 2), u / (d1 / 2))
+    bins = np.unique(((theta + math.pi) / (2 * math.pi) * 36).astype(int) % 36)
+    return EllipseFit(c, (d1 + d2) / 4, len(bins) * 10.0, float(np.sqrt(np.mean((r_norm - 1) ** 2))))
+
+
+def march_to_edge(comp: np.ndarray, start: np.ndarray, direction: np.ndarray, limit: float) -> float:
+    """Distance (px) from start along direction to the last ink pixel, at most limit."""
+    d = direction / max(float(np.linalg.norm(direction)), 1e-9)
+    h, w = comp.shape
+    s, last = 0.0, 0.0
+    while s <= limit:
+        x, y = start + d * s
+        xi, yi = int(x), int(y)
+        if not (0 <= xi < w and 0 <= yi < h) or not comp[yi, xi]:
+            break
+        last = s
+        s += 0.5
+    return last
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-9)
+
+
+def _direction_at(pts: np.ndarray, skip: float, span: float) -> np.ndarray:
+    """Unit direction of a chain leaving pts[0]: from `skip` px along it to `skip + span` px."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    skip = min(skip, s[-1] / 3)
+    k0 = min(int(np.searchsorted(s, skip)), len(pts) - 1)
+    k1 = min(int(np.searchsorted(s, skip + span)), len(pts) - 1)
+    return _unit(pts[k1] - pts[k0]) if k1 > k0 else _unit(pts[-1] - pts[0])
+
+
+# ---------------------------------------------------------------- symbols in one component
+
+
+@dataclass
+class _Parts:
+    """What one component turned into, in image pixels, before steps are assembled."""
+
+    arrows: list[tuple[Arrow, np.ndarray]] = field(default_factory=list)  # with the shaft points
+    circles: list[Circle] = field(default_factory=list)
+    leftovers: list[np.ndarray] = field(default_factory=list)  # stroke points nobody claimed
+    warnings: list[KeypointWarning] = field(default_factory=list)
+
+
+@dataclass
+class _Head:
+    node: int
+    edge: int  # the shaft edge leaving the head
+    tip: np.ndarray
+    score: float
+
+
+@dataclass
+class _Loop:
+    fit: EllipseFit
+    edges: set[int]
+    nodes: set[int]
+    ring: bool
+
+
+def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig) -> _Parts:
+    """Arrows, circles and leftovers of one ink component (crop with a zero border, offset = crop origin)."""
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    hw = stroke_half_width(comp, dt)
+    parts = _Parts()
+    if 2 * hw > config.max_stroke_width_px:
+        return parts  # an object of the ink's hue, not a drawn stroke
+    comp = remove_objects(comp, dt, hw)
+    g = build_graph(comp, hw)
+    prune(g)
+    loops = _find_loops(g, config)
+    used = set().union(*(lp.edges for lp in loops)) if loops else set()
+    _absorb_overshoots(g, loops, used)
+    on_loops = set().union(*(lp.nodes for lp in loops)) if loops else set()
+    heads = _find_heads(g, comp, used, on_loops)
+    for head in heads:
+        used.add(head.edge)
+    for lp in loops:
+        if not lp.ring:
+            parts.circles.append(Circle(tuple(lp.fit.center + offset), lp.fit.radius,
+                                        confidence=_circle_confidence(lp.fit)))
+    for head in heads:
+        _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts)
+    for i, e in enumerate(g.edges):
+        if i not in used and e.length > 0:
+            parts.leftovers.append(e.pts + offset)
+    return parts
+
+
+def _circle_confidence(fit: EllipseFit) -> float:
+    return float(np.clip(1.0 - fit.residual / 0.25, 0.0, 1.0) * min(1.0, fit.coverage_deg / 340.0))
+
+
+def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
+    """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a node."""
+    cands: list[tuple[set[int], np.ndarray]] = []
+    for i, e in enumerate(g.edges):
+        cands.append(({i}, e.pts))
+    for n in range(len(g.nodes)):
+        inc = g.incident(n)
+        for x in range(len(inc)):
+            for y in range(x + 1, len(inc)):
+                if inc[x] != inc[y]:
+                    pts = np.concatenate([g.edges[inc[x]].from_node(n)[::-1], g.edges[inc[y]].from_node(n)])
+                    cands.append(({inc[x], inc[y]}, pts))
+    ring_max = max(13.0, 4.6 * g.half_width)
+    loops: list[_Loop] = []
+    taken: set[int] = set()
+    scored = []
+    for edges, pts in cands:
+        fit = fit_ellipse(pts)
+        if fit is None or fit.coverage_deg < config.min_circle_coverage_deg or fit.residual > 0.13:
+            continue
+        if fit.radius < max(3.0, 1.5 * g.half_width):
+            continue
+        arc = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+        if arc > 1.35 * 2 * math.pi * fit.radius:  # more than a loop's worth of stroke: not one circle
+            continue
+        scored.append((fit.coverage_deg - 100 * fit.residual - 0.01 * len(edges), edges, fit))
+    for _, edges, fit in sorted(scored, key=lambda s: -s[0]):
+        if edges & taken:
+            continue
+        taken |= edges
+        nodes = {g.edges[i].a for i in edges} | {g.edges[i].b for i in edges}
+        loops.append(_Loop(fit, edges, nodes, fit.radius < ring_max))
+    return loops
+
+
+def _absorb_overshoots(g: Graph, loops: list[_Loop], used: set[int]) -> None:
+    """Short free ends hanging off a circle that follow its rim are the pen overshooting."""
+    for lp in loops:
+        for n in list(lp.nodes):
+            for i in g.incident(n):
+                e = g.edges[i]
+                if i in used or g.nodes[g.other(i, n)].kind != "end" or e.length > 1.3 * lp.fit.radius:
+                    continue
+                r = np.linalg.norm(e.pts - lp.fit.center, axis=1)
+                if np.all(np.abs(r - lp.fit.radius) < max(3.0, 0.3 * lp.fit.radius)):
+                    used.add(i)
+                    lp.edges.add(i)
+
+
+def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) -> list[_Head]:
+    """Filled or open arrowheads at nodes that are not on a circle."""
+    heads = []
+    for n, node in enumerate(g.nodes):
+        if n in on_loops:
+            continue
+        inc = [i for i in g.incident(n) if i not in used]
+        if node.kind == "blob" and len(inc) == 1:
+            head = _blob_head(g, comp, n, inc[0])
+            if head is not None:
+                heads.append(head)
+        elif len(inc) == 3 and node.kind == "junction":
+            head = _v_head(g, comp, n, inc)
+            if head is not None:
+                heads.append(head)
+        elif len(inc) >= 2 and node.kind == "blob":
+            head = _barbed_blob_head(g, n, inc)
+            if head is not None:
+                heads.append(head)
+    return heads
+
+
+def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
+    """A V whose apex thickened into a blob: one shaft, the rest short free barbs.
+
+    The tip is the ink farthest along the shaft's direction of travel, less the half-width.
+    """
+    shaft = max(inc, key=lambda i: g.edges[i].length)
+    barbs = [i for i in inc if i != shaft]
+    if any(g.nodes[g.other(i, n)].kind != "end" or g.edges[i].length > 0.8 * g.edges[shaft].length for i in barbs):
+        return None
+    forward = -_direction_at(g.edges[shaft].from_node(n), 2 * g.half_width, max(6.0, 3 * g.half_width))
+    ink = np.concatenate([g.nodes[n].blob] + [g.edges[i].pts for i in barbs])
+    rel = ink - g.nodes[n].xy
+    if np.all(rel @ forward < -g.half_width):  # nothing ahead of the blob: barbs point forward
+        return None
+    far = ink[int(np.argmax(rel @ forward))]
+    return _Head(n, shaft, far - forward * g.half_width, 0.6)
+
+
+def _blob_shape(g: Graph, comp: np.ndarray, n: int) -> np.ndarray:
+    """(N, 2) pixel centres of the whole thick part at blob node n, corners included.
+
+    The blob found by opening loses its corners; the full shape is the ink left after the
+    remaining (shaft) edges are painted out at stroke width, around the blob.
+    """
+    shafts = np.zeros_like(comp)
+    thick = max(1, int(round(2 * g.half_width + 3)))
+    for e in g.edges:
+        if g.nodes[e.a].kind == "end" and g.nodes[e.b].kind == "end":
+            continue
+        cv2.polylines(shafts, [np.round(e.pts - 0.5).astype(np.int32)], False, 1, thick)
+    rest = (comp & (1 - shafts)).astype(np.uint8)
+    k, labels = cv2.connectedComponents(rest, connectivity=8)
+    blob = g.nodes[n].blob
+    ids = labels[(blob[:, 1] - 0.5).astype(int), (blob[:, 0] - 0.5).astype(int)]
+    ids = ids[ids > 0]
+    if len(ids) == 0:
+        return blob
+    ys, xs = np.nonzero(labels == np.bincount(ids).argmax())
+    return np.stack([xs + 0.5, ys + 0.5], axis=1)
+
+
+def _is_round(blob: np.ndarray) -> bool:
+    """Whether a shape (pixel centres) fills most of its enclosing circle: a dot."""
+    (_, _), rad = cv2.minEnclosingCircle(blob.astype(np.float32))
+    return len(blob) / (math.pi * (rad + 0.5) ** 2) > 0.68
+
+
+def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
+    """A thick end that is not round: a filled triangle, or a small V closed up by a wide pen.
+
+    The tip of a convex (filled) head is the corner of its enclosing triangle farthest from
+    the shaft; of a concave one, the ink farthest forward, less the pen's half-width.
+    """
+    shape = _blob_shape(g, comp, n)
+    if _is_round(shape):
+        return None  # a tail dot, not a head
+    hull = cv2.convexHull(shape.astype(np.float32))
+    solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
+    attach = g.edges[edge].from_node(n)[0]
+    if solidity >= 0.85:
+        _, tri = cv2.minEnclosingTriangle(hull)
+        verts = tri.reshape(-1, 2).astype(np.float64)
+        tip = verts[int(np.argmax(np.linalg.norm(verts - attach, axis=1)))]
+        return _Head(n, edge, tip, solidity)
+    forward = _unit(shape.mean(axis=0) - attach)
+    far = shape[int(np.argmax(shape @ forward))]
+    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity)
+
+
+def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
+    """An open V: two short free barbs and a shaft meeting at the tip, barbs sweeping back."""
+    hw = g.half_width
+    lengths = [g.edges[i].length for i in inc]
+    dirs = [_direction_at(g.edges[i].from_node(n), 2 * hw, max(6.0, 3 * hw)) for i in inc]
+    best = None
+    for s in range(3):
+        barbs = [i for i in range(3) if i != s]
+        if any(g.nodes[g.other(inc[b], n)].kind != "end" for b in barbs):
+            continue
+        lb = [lengths[b] for b in barbs]
+        if max(lb) > 3.0 * max(min(lb), 1.0) or max(lb) > 1.2 * lengths[s] + 10:
+            continue
+        spread = math.degrees(math.acos(np.clip(np.dot(dirs[barbs[0]], dirs[barbs[1]]), -1, 1)))
+        back = _unit(dirs[barbs[0]] + dirs[barbs[1]])
+        along = float(np.dot(back, dirs[s]))
+        if not 25.0 <= spread <= 150.0 or along < 0.3:
+            continue
+        score = along * (1.0 - abs(lb[0] - lb[1]) / max(lb))
+        if best is None or score > best[0]:
+            best = (score, s, back)
+    if best is None:
+        return None
+    score, s, back = best
+    start = g.nodes[n].xy
+    forward = -best[2]
+    reach = march_to_edge(comp, start, forward, 6 * hw + 6)
+    tip = start + forward * max(0.0, reach - hw)
+    return _Head(n, inc[s], tip, float(np.clip(score, 0.0, 1.0)))
+
+
+def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], used: set[int],
+                 heads: list[_Head], offset: np.ndarray, config: KeypointConfig, parts: _Parts) -> None:
+    """Follow the shaft from the head to the tail and record the arrow."""
+    n, e = head.node, head.edge
+    chain = [g.edges[e].from_node(n)]
+    cur = g.other(e, n)
+    head_nodes = {h.node for h in heads}
+    while True:
+        loop = next((lp for lp in loops if cur in lp.nodes), None)
+        rest = [i for i in g.incident(cur) if i not in used]
+        if loop is not None or g.nodes[cur].kind == "end" or not rest or cur in head_nodes:
+            break
+        if len(rest) != 1:
+            parts.warnings.append(_overlap_warning(g, cur, offset, comp))
+            return
+        used.add(rest[0])
+        chain.append(g.edges[rest[0]].from_node(cur))
+        cur = g.other(rest[0], cur)
+    if cur in head_nodes:
+        parts.warnings.append(KeypointWarning(
+            "unseparable_overlap", "a shaft has a head at both ends (two arrows drawn into each other?)",
+            _region(np.concatenate(chain) + offset, g.half_width)))
+        return
+    pts = np.concatenate(chain)[::-1]  # tail -> head
+    tail, conf_tail = _tail_point(g, comp, cur, pts, loop)
+    path = np.concatenate([[tail], pts, [head.tip]])
+    arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
+                  tuple(head.tip + offset), confidence=float(head.score * conf_tail))
+    parts.arrows.append((arrow, path + offset))
+
+
+def _tail_point(g: Graph, comp: np.ndarray, n: int, pts: np.ndarray, loop: _Loop | None) -> tuple[np.ndarray, float]:
+    node = g.nodes[n]
+    if loop is not None:
+        return (loop.fit.center.copy(), 1.0) if loop.ring else (node.xy.copy(), 1.0)
+    if node.kind == "blob":
+        return _blob_shape(g, comp, n).mean(axis=0), 1.0
+    back = _unit(pts[0] - pts[min(len(pts) - 1, max(2, int(3 * g.half_width)))])
+    reach = march_to_edge(comp, node.xy, back, 3 * g.half_width + 4)
+    return node.xy + back * max(0.0, reach - g.half_width), 0.9
+
+
+def _resample_waypoints(path: np.ndarray, spacing: float) -> tuple[Point, ...]:
+    if len(path) >= 7:
+        kernel = np.ones(5) / 5
+        smooth = np.stack([np.convolve(np.pad(path[:, k], 2, mode="edge"), kernel, "valid") for k in (0, 1)], 1)
+        smooth[0], smooth[-1] = path[0], path[-1]
+        path = smooth
+    pts = resample_polyline(path, spacing)
+    return tuple((float(x), float(y)) for x, y in pts[1:-1])
+
+
+def _region(pts: np.ndarray, pad: float) -> Region:
+    return Region(int(pts[:, 0].min() - pad), int(pts[:, 1].min() - pad),
+                  int(math.ceil(pts[:, 0].max() + pad)), int(math.ceil(pts[:, 1].max() + pad)))
+
+
+def _overlap_warning(g: Graph, n: int, offset: np.ndarray, comp: np.ndarray) -> KeypointWarning:
+    ys, xs = np.nonzero(comp)
+    region = Region(int(xs.min() + offset[0]), int(ys.min() + offset[1]), int(xs.max() + 1 + offset[0]), int(ys.max() + 1 + offset[1]))
+    x, y = g.nodes[n].xy + offset
+    return KeypointWarning("unseparable_overlap",
+                           f"strokes of one colour cross or branch at ({x:.0f}, {y:.0f}); cannot tell which shaft continues",
+                           region)
+
+
+# ---------------------------------------------------------------- steps
+
+
+def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig) -> tuple[list[Symbol], list[KeypointWarning]]:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    arrows: list[tuple[Arrow, np.ndarray]] = []
+    circles: list[Circle] = []
+    small: list[tuple[Region, np.ndarray]] = []
+    warnings: list[KeypointWarning] = []
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if area < config.min_ink_area_px:
+            continue
+        comp = np.zeros((h + 6, w + 6), np.uint8)
+        comp[3:-3, 3:-3] = labels[y:y + h, x:x + w] == i
+        region = Region(x, y, x + w, y + h)
+        if max(w, h) <= config.digit_max_size_px:
+            small.append((region, comp))
+            continue
+        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config)
+        arrows += parts.arrows
+        circles += parts.circles
+        warnings += parts.warnings
+        warnings += _headless_warnings(parts, entry, config)
+    symbols = _attach_rotations(arrows, circles)
+    arm = _arm_digit(small, symbols)
+    if arm is not None:
+        symbols = [_with_arm(s, arm) for s in symbols]
+    return symbols, warnings
+
+
+def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
+    out = []
+    for pts in parts.leftovers:
+        length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+        if length >= 2 * config.digit_max_size_px:
+            out.append(KeypointWarning("arrow_without_head",
+                                       f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
+                                       "(draw an open V or a filled triangle at the goal)", _region(pts, 2)))
+    return out
+
+
+def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circle]) -> list[Symbol]:
+    """Curved arrows that run around a circle at a steady distance become that circle's rotation."""
+    symbols: list[Symbol] = []
+    claimed: dict[int, Arrow] = {}
+    for arrow, path in arrows:
+        owner = None
+        for k, c in enumerate(circles):
+            r = np.linalg.norm(path - np.asarray(c.center), axis=1)
+            if k not in claimed and c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean():
+                owner = k
+                break
+        if owner is None:
+            symbols.append(arrow)
+        else:
+            claimed[owner] = arrow
+    circ = [Circle(c.center, c.radius, c.arm, c.confidence, claimed.get(k)) for k, c in enumerate(circles)]
+    return circ + symbols
+
+
+def _arm_digit(small: list[tuple[Region, np.ndarray]], symbols: list[Symbol]) -> int | None:
+    """The arm number written beside the step's symbols: 1 (a narrow stroke) or 2 (wider)."""
+    if not symbols:
+        return None
+    for region, comp in small:
+        h = region.y1 - region.y0
+        if h < 10:
+            continue
+        ratio = (region.x1 - region.x0) / h
+        return 1 if ratio < 0.5 else 2
+    return None
+
+
+def _with_arm(s: Symbol, arm: int) -> Symbol:
+    if isinstance(s, Arrow):
+        return Arrow(s.tail, s.waypoints, s.head, arm, s.confidence)
+    return Circle(s.center, s.radius, arm, s.confidence, s.rotation)
+
+
+def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointConfig = KeypointConfig()) -> Instruction:
+    """Parse a sketch (any input form, see load_masks) into an Instruction, steps in palette order.
+
+    Raises NoSymbolsError when nothing is found, or the specific error of the first problem
+    when problems are all there is; with config.strict, any problem raises.
+    """
+    ink = load_masks(source, config.palette)
+    steps = []
+    warnings = list(ink.warnings)
+    for entry in sorted(config.palette.entries, key=lambda e: e.step):
+        symbols, warns = _parse_colour(ink.masks[entry.name], entry, config)
+        warnings += warns
+        if symbols:
+            steps.append(Step(entry.step, entry.name, tuple(symbols)))
+    if config.strict and warnings:
+        raise warnings[0].to_error()
+    if not steps:
+        if warnings:
+            raise warnings[0].to_error()
+        raise NoSymbolsError("no arrow or circle in any palette colour "
+                             f"({', '.join(e.name for e in config.palette.entries)}) was found",
+                             Region(0, 0, ink.width, ink.height))
+    return Instruction(ink.width, ink.height, tuple(steps), tuple(warnings))
