@@ -149,7 +149,8 @@ class DepthGraspConfig:
     least this much narrower than the maximum opening. ``max_grasp_depth``: the TCP goes
     ``min(height / 2, max_grasp_depth)`` below the top, and the fingertips stay ``tip_clearance``
     above the support; ``min_engagement``: less than this of the object between the pads is too
-    flat. ``collision_margin`` pads the gripper's boxes; ``approach_distance`` is the pregrasp
+    flat. ``colour_fallback``: separate an object from a larger surface it touches at the same
+    depth by colour edges. ``collision_margin`` pads the gripper's boxes; ``approach_distance`` is the pregrasp
     distance whose swept volume is checked. ``yaw_offsets_deg`` are the alternatives to the
     narrowest direction, in order; ``tilts_deg`` the angled approaches (the hand pitched about the
     closing axis) tried when every top-down grasp collides.
@@ -170,6 +171,7 @@ class DepthGraspConfig:
     footprint_tolerance: float = 0.005
     max_colliding_points: int = 3
     approach_distance: float = 0.08
+    colour_fallback: bool = True
     yaw_offsets_deg: tuple[float, ...] = (0.0, 90.0, 15.0, -15.0, 75.0, 105.0, 30.0, -30.0, 60.0, 120.0, 45.0, -45.0)
     tilts_deg: tuple[float, ...] = (30.0, -30.0, 45.0, -45.0)
 
@@ -193,6 +195,7 @@ class _Segment:
     obstacles: NDArray[np.float64]  # Mx3, everything else that rises above the support
     plane: NDArray[np.float64]  # (a, b, c): support z = a x + b y + c
     top_height: float
+    colour_split: bool = False  # separated from a larger surface by colour edges
 
 
 class DepthGraspPlanner:
@@ -254,39 +257,21 @@ class DepthGraspPlanner:
         height[valid] = pts[valid][:, 2] - (plane[0] * pts[valid][:, 0] + plane[1] * pts[valid][:, 1] + plane[2])
         raised = valid & (height > cfg.min_object_height)
 
-        # Depth steps cut the raised region into objects.
-        d = smooth.astype(np.float64)
-        edge = np.zeros(d.shape, bool)
-        jump_x = np.abs(np.diff(d, axis=1)) > cfg.edge_jump
-        jump_y = np.abs(np.diff(d, axis=0)) > cfg.edge_jump
-        edge[:, 1:] |= jump_x
-        edge[:, :-1] |= jump_x
-        edge[1:, :] |= jump_y
-        edge[:-1, :] |= jump_y
-        n, labels = cv2.connectedComponents((raised & ~edge).astype(np.uint8), connectivity=4)
+        # Depth steps cut the raised region into objects. An object standing against a larger
+        # surface at the same depth (a cabinet's side) merges with it and runs off the region;
+        # then colour edges cut too (not first: texture would split real objects).
         su, sv = ui - c0, vi - r0
-        label = self._seed_label(labels, su, sv)
-        if label == 0:
-            h_seed = height[sv, su]
-            if np.isfinite(h_seed) and h_seed < cfg.min_object_height:
-                raise GraspError(
-                    f"nothing to grasp at {where}: it is on the support surface ({h_seed * 1000:.0f} mm above it); "
-                    f"put the mark on the object itself", "nothing_to_grasp")
-            raise GraspError(f"nothing to grasp at {where}: no object surface found there; put the mark "
-                             f"on the object's top", "nothing_to_grasp")
-        obj = labels == label
-        # Give back the 1-px rims the edge cut took off the object: raised pixels no component
-        # claims whose depth continues the object's (not the far side of the step).
-        k3 = np.ones((3, 3), np.uint8)
-        d32 = smooth.astype(np.float32)
-        near_max = cv2.dilate(np.where(obj, d32, 0.0).astype(np.float32), k3)
-        near_min = -cv2.dilate(np.where(obj, -d32, -np.inf).astype(np.float32), k3)
-        rim = (near_max > 0) & raised & (labels == 0)
-        rim &= (d32 <= near_max + cfg.edge_jump) & (d32 >= near_min - cfg.edge_jump)
-        obj |= rim
-        # An opening drops single pixels and 1-px spurs (flying pixels on the far side of an edge).
-        obj &= cv2.morphologyEx(obj.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
-        if obj[0, :].any() or obj[-1, :].any() or obj[:, 0].any() or obj[:, -1].any():
+        cuts = self._depth_steps(smooth)
+        obj = self._grow(cuts, raised, smooth, height, su, sv, where)
+        colour_split = False
+        if self._runs_off(obj) and cfg.colour_fallback:
+            rgb = view.rgb[r0:r1, c0:c1]
+            colour = np.max([cv2.Canny(np.ascontiguousarray(rgb[..., ch]), 40, 120) for ch in range(3)], axis=0) > 0
+            split = self._grow(cuts | colour, raised, smooth, height, su, sv, where)
+            if not self._runs_off(split) and np.count_nonzero(split) >= cfg.min_points:
+                log.info("grasp at %s: object separated from a larger surface by colour edges", where)
+                obj, colour_split = split, True
+        if self._runs_off(obj):
             raise GraspError(
                 f"no grasp at {where}: the surface there extends more than {cfg.roi_radius:.2f} m from the pixel "
                 f"(or off the image), far wider than the gripper's {cfg.gripper.max_opening:.3f} m opening",
@@ -299,10 +284,52 @@ class DepthGraspPlanner:
         h_hi = float(np.percentile(heights, 95))
         top = float(np.median(heights[heights >= h_hi - 0.01]))
         others = raised & ~cv2.dilate(obj.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        return _Segment(points, heights, pts[others], plane, top)
+        return _Segment(points, heights, pts[others], plane, top, colour_split)
+
+    def _depth_steps(self, depth: NDArray[np.float32]) -> NDArray[np.bool_]:
+        """Pixels on either side of a depth step larger than ``edge_jump`` to a 4-neighbour."""
+        d = depth.astype(np.float64)
+        edge = np.zeros(d.shape, bool)
+        jump_x = np.abs(np.diff(d, axis=1)) > self.config.edge_jump
+        jump_y = np.abs(np.diff(d, axis=0)) > self.config.edge_jump
+        edge[:, 1:] |= jump_x
+        edge[:, :-1] |= jump_x
+        edge[1:, :] |= jump_y
+        edge[:-1, :] |= jump_y
+        return edge
+
+    def _grow(self, cuts: NDArray[np.bool_], raised: NDArray[np.bool_], depth: NDArray[np.float32],
+              height: NDArray[np.float64], su: int, sv: int, where: str) -> NDArray[np.bool_]:
+        """The raised pixels 4-connected to the seed (su, sv) without crossing ``cuts``."""
+        cfg = self.config
+        _, labels = cv2.connectedComponents((raised & ~cuts).astype(np.uint8), connectivity=4)
+        label = self._seed_label(labels, su, sv, cfg.seed_search_px)
+        if label == 0:
+            h_seed = height[sv, su]
+            if np.isfinite(h_seed) and h_seed < cfg.min_object_height:
+                raise GraspError(
+                    f"nothing to grasp at {where}: it is on the support surface ({h_seed * 1000:.0f} mm above it); "
+                    f"put the mark on the object itself", "nothing_to_grasp")
+            raise GraspError(f"nothing to grasp at {where}: no object surface found there; put the mark "
+                             f"on the object's top", "nothing_to_grasp")
+        obj = labels == label
+        # Give back the 1-px rims the cut took off the object: raised pixels no component claims
+        # whose depth continues the object's (not the far side of the step).
+        k3 = np.ones((3, 3), np.uint8)
+        near_max = cv2.dilate(np.where(obj, depth, 0.0).astype(np.float32), k3)
+        near_min = -cv2.dilate(np.where(obj, -depth, -np.inf).astype(np.float32), k3)
+        rim = (near_max > 0) & raised & (labels == 0)
+        rim &= (depth <= near_max + cfg.edge_jump) & (depth >= near_min - cfg.edge_jump)
+        obj |= rim
+        # An opening drops single pixels and 1-px spurs (flying pixels on the far side of an edge).
+        return obj & cv2.morphologyEx(obj.astype(np.uint8), cv2.MORPH_OPEN, k3).astype(bool)
 
     @staticmethod
-    def _seed_label(labels: NDArray[np.int32], su: int, sv: int, search: int = 6) -> int:
+    def _runs_off(obj: NDArray[np.bool_]) -> bool:
+        return bool(obj[0, :].any() or obj[-1, :].any() or obj[:, 0].any() or obj[:, -1].any())
+
+    @staticmethod
+    def _seed_label(labels: NDArray[np.int32], su: int, sv: int, search: int) -> int:
         if labels[sv, su]:
             return int(labels[sv, su])
         r0, c0 = max(sv - search, 0), max(su - search, 0)
@@ -416,6 +443,7 @@ class DepthGraspPlanner:
         confidence *= 0.7 if tilt_deg else 1.0
         confidence *= 0.8 if w_obj + cfg.width_margin > grip.max_opening else 1.0
         confidence *= 0.8 if len(seg.points) < 100 else 1.0
+        confidence *= 0.7 if seg.colour_split else 1.0
         grasp = Grasp(
             pose=make_pose(R, tcp), width=width, object_height=seg.top_height,
             object_top=support + seg.top_height, approach="angled" if tilt_deg else "top_down",

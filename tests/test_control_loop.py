@@ -109,19 +109,33 @@ def test_workspace_limit_stops_and_names_the_limit() -> None:
         cell.close()
 
 
-def test_singularity_and_joint_limits_are_checked_before_sending() -> None:
+def _towards_the_ur5_base_axis(limits: SafetyLimits) -> tuple[MotionAborted, np.ndarray]:
+    """Drive the UR5 TCP towards straight over its base (the shoulder singularity)."""
     cell = _cell("ur5")
     try:
-        loop = _loop(cell, SafetyLimits(workspace_min=(-0.8, -0.8, 0.005), workspace_max=(0.8, 0.8, 0.8)))
+        loop = _loop(cell, limits)
         start = loop.arm.read_state().tcp_pose
-        # Towards straight over the base: the UR5 shoulder singularity (wrist centre on the base axis).
-        goal = make_pose(start[:3, :3], [0.0, 0.0, 0.45])
         with pytest.raises(MotionAborted) as e:
-            loop.execute([Segment((Waypoint(goal),))])
-        assert e.value.limit in ("singularity", "joint_limit"), str(e.value)
-        assert str(e.value).startswith(e.value.limit)
+            loop.execute([Segment((Waypoint(make_pose(start[:3, :3], [0.0, 0.0, 0.45])),))])
+        return e.value, loop.arm.read_state().tcp_position
     finally:
         cell.close()
+
+
+OPEN_BOX = dict(workspace_min=(-0.8, -0.8, 0.005), workspace_max=(0.8, 0.8, 0.8))
+
+
+def test_singularity_is_checked_before_sending() -> None:
+    error, where = _towards_the_ur5_base_axis(SafetyLimits(min_manipulability=0.02, **OPEN_BOX))
+    assert error.limit == "singularity"
+    assert str(error).startswith("singularity: manipulability 0.01")
+    assert where[0] > 0.12, "stopped well before the singular pose"
+
+
+def test_default_limits_stop_before_the_singular_pose() -> None:
+    error, where = _towards_the_ur5_base_axis(SafetyLimits(**OPEN_BOX))
+    assert error.limit in ("singularity", "reachability"), str(error)
+    assert where[0] > 0.09
 
 
 def test_limits_faster_than_the_arm_are_refused() -> None:
