@@ -170,7 +170,7 @@ class DepthGraspConfig:
     collision_margin: float = 0.005
     footprint_tolerance: float = 0.005
     max_colliding_points: int = 3
-    approach_distance: float = 0.08
+    approach_distance: float = 0.1
     colour_fallback: bool = True
     yaw_offsets_deg: tuple[float, ...] = (0.0, 90.0, 15.0, -15.0, 75.0, 105.0, 30.0, -30.0, 60.0, 120.0, 45.0, -45.0)
     tilts_deg: tuple[float, ...] = (30.0, -30.0, 45.0, -45.0)
@@ -346,7 +346,7 @@ class DepthGraspPlanner:
         lo, hi = float(np.min(z)), float(np.max(z))
         bins = max(int(math.ceil((hi - lo) / 0.005)), 1)
         counts, edges = np.histogram(z, bins=bins, range=(lo, lo + bins * 0.005))
-        smooth = np.convolve(counts, [1, 2, 1], mode="same")
+        smooth = np.convolve(np.pad(counts, 1), [1, 2, 1], mode="valid")
         significant = smooth >= max(0.25 * smooth.max(), 0.05 * len(z))
         k = int(np.argmax(significant))  # the lowest significant bin, then climb to its peak
         while k + 1 < len(smooth) and smooth[k + 1] > smooth[k]:
@@ -514,9 +514,9 @@ class DepthGraspPlanner:
             return f"no grasp at {where}: no collision-free candidate among {n_candidates}; move the neighbours away"
         hits, centre, _ = worst
         a, b, c = seg.plane
-        tallest = hits[int(np.argmax(hits[:, 2]))]
-        h = float(tallest[2] - (a * tallest[0] + b * tallest[1] + c))
-        dist = float(np.linalg.norm(tallest[:2] - centre))
+        nearest = hits[int(np.argmin(np.linalg.norm(hits[:, :2] - centre, axis=1)))]
+        tall = float(np.max(hits[:, 2] - (a * hits[:, 0] + b * hits[:, 1] + c)))
+        dist = float(np.linalg.norm(nearest[:2] - centre))
         return (f"no grasp at {where}: every top-down and angled grasp ({n_candidates} yaws) hits a neighbour "
-                f"{h * 1000:.0f} mm tall {dist * 1000:.0f} mm from the object's centre (at "
-                f"{np.round(tallest, 3).tolist()} m); move it at least a finger's width away or pick another object")
+                f"up to {tall * 1000:.0f} mm tall, {dist * 1000:.0f} mm from the object's centre (at "
+                f"{np.round(nearest, 3).tolist()} m); move it at least a finger's width away or pick another object")
