@@ -16,6 +16,7 @@ measurement each cycle would make the commanded path creep behind).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ import numpy as np
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
 
 from drivers.arm import Arm, TcpDelta
-from drivers.clock import Clock
+from drivers.clock import Clock, WallClock
 from drivers.errors import DriverError
 from drivers.poses import Pose, make_pose, matrix_to_rotvec, rotvec_to_matrix
 from rovid.motion import GripperAction, MotionStep, Segment, Waypoint, keypoint_cost
@@ -46,10 +47,12 @@ class MotionAborted(RuntimeError):
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """Rate [Hz]; ``settle_speed`` [m/s] under which the final waypoint counts as settled;
+    """Rate [Hz]; ``realtime_priority`` asks Linux to run the loop thread SCHED_FIFO (needs root or
+    CAP_SYS_NICE; without it the loop runs at normal priority and says so once); ``settle_speed`` [m/s] under which the final waypoint counts as settled;
     ``segment_timeout`` [s] per waypoint; ``resync_distance`` [m]."""
 
     rate_hz: float = 20.0
+    realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop thread; None = leave it
     segment_timeout: float = 20.0
     settle_speed: float = 0.005
     resync_distance: float = 0.02
@@ -87,6 +90,8 @@ class LoopStats:
 class ControlLoop:
     """Runs motion steps on one arm. ``execute()`` blocks the caller until done or aborted;
     the cycles themselves run on the loop's own thread."""
+
+    _warned_priority = False
 
     def __init__(self, arm: Arm, clock: Clock, limits: SafetyLimits | None = None,
                  config: LoopConfig | None = None, joint_check: object | None = None):
@@ -127,6 +132,7 @@ class ControlLoop:
 
     # -- loop thread -------------------------------------------------------------------------
     def _run_steps(self, steps: Sequence[MotionStep], error: list[BaseException]) -> None:
+        self._raise_priority()
         try:
             for step in steps:
                 if self._estop.is_set():
@@ -147,6 +153,19 @@ class ControlLoop:
         except BaseException as e:  # never leave the arm moving on a bug
             self._safe_stop()
             error.append(e)
+
+    def _raise_priority(self) -> None:
+        """Real-time scheduling for this thread (Linux applies it per thread for pid 0), only
+        on the wall clock: a sim loop that runs faster than real time must not hog a core."""
+        prio = self.config.realtime_priority
+        if prio is None or not isinstance(self.clock, WallClock) or not hasattr(os, "sched_setscheduler"):
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        except OSError as e:
+            if not ControlLoop._warned_priority:
+                log.warning("control loop runs without real-time priority (%s); grant CAP_SYS_NICE for lower jitter", e)
+                ControlLoop._warned_priority = True
 
     def _safe_stop(self) -> None:
         try:

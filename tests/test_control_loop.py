@@ -272,3 +272,31 @@ def test_joint_limit_margin_stops_before_the_limit() -> None:
         assert loop.arm.read_state().tcp_position[2] > start[2, 3] - 0.1
     finally:
         cell.close()
+
+
+def test_commanded_acceleration_stays_within_the_limit(cell: Cell) -> None:
+    limits = SafetyLimits(max_acceleration=0.5)
+    loop = _loop(cell, limits)
+    start = loop.arm.read_state().tcp_pose
+    stats = loop.execute([Segment((Waypoint(make_pose(start[:3, :3], start[:3, 3] + [0.15, 0.05, 0]), epsilon=0.002),))])
+    p = np.array(stats.setpoints)
+    accel = np.diff(p, n=2, axis=0) / loop.config.period**2
+    assert np.abs(accel).max() <= 0.5 * 1.05, "per-axis acceleration within max_acceleration"
+
+
+def test_step_cap_names_the_step_and_the_cap() -> None:
+    from drivers.arm import TcpDelta
+    from rovid.safety import SafetyMonitor, SafetyViolation
+
+    monitor = SafetyMonitor(SafetyLimits(), period=0.05)
+    cell = _cell()
+    try:
+        state = next(iter(cell.arms.values())).read_state()
+        with pytest.raises(SafetyViolation, match=r"step_cap: TCP step 20\.0 mm in one cycle exceeds 15\.0 mm"):
+            monitor.check_setpoint(state.tcp_pose, TcpDelta(np.array([0.02, 0, 0]), np.zeros(3)), state)
+        with pytest.raises(SafetyViolation, match=r"step_cap: TCP rotation step 0\.1000 rad in one cycle exceeds 0\.06 rad"):
+            monitor.check_setpoint(state.tcp_pose, TcpDelta(np.zeros(3), np.array([0, 0, 0.1])), state)
+        with pytest.raises(ValueError, match=r"max_speed 0\.2 m/s at 20\.0 Hz needs steps above max_step 0\.005 m"):
+            _loop(cell, SafetyLimits(max_step=0.005))
+    finally:
+        cell.close()
