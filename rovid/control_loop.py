@@ -105,6 +105,7 @@ class ControlLoop:
         self.safety = SafetyMonitor(self.limits, self.config.period, joint_check)  # type: ignore[arg-type]
         self.stats = LoopStats()
         self._estop = threading.Event()
+        self._cancel = threading.Event()
         self._otg = Ruckig(6, self.config.period)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
@@ -114,6 +115,7 @@ class ControlLoop:
     def execute(self, steps: Sequence[MotionStep]) -> LoopStats:
         """Run ``steps`` in order on the loop thread; raises ``MotionAborted`` on any stop."""
         error: list[BaseException] = []
+        self._cancel.clear()
         thread = threading.Thread(target=self._run_steps, args=(steps, error), name=f"control-{self.arm.name}", daemon=True)
         thread.start()
         thread.join()
@@ -126,6 +128,10 @@ class ControlLoop:
         self._estop.set()
         self.arm.emergency_stop()
 
+    def cancel(self) -> None:
+        """Stop the running motion with a controlled stop within one cycle (no fault latched)."""
+        self._cancel.set()
+
     def release_estop(self) -> None:
         """Clear the e-stop latch; the arm needs ``clear_fault()`` and ``activate()`` too."""
         self._estop.clear()
@@ -137,6 +143,8 @@ class ControlLoop:
             for step in steps:
                 if self._estop.is_set():
                     raise MotionAborted("e-stop is engaged", "estop")
+                if self._cancel.is_set():
+                    raise MotionAborted("cancelled", "cancel")
                 if isinstance(step, GripperAction):
                     self.arm.set_gripper(step.opening, force=step.force)
                 else:
@@ -196,6 +204,8 @@ class ControlLoop:
             self.stats.add("period_deviation", (wake - wall0) - deadline_index * period)
             if self._estop.is_set():
                 raise MotionAborted("e-stop pressed during motion", "estop")
+            if self._cancel.is_set():
+                raise MotionAborted("cancelled", "cancel")
             state = self.arm.read_state()
             self.safety.check_state(state, self.clock.now())
             self.stats.add("path", state.tcp_position.copy())

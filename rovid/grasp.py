@@ -31,8 +31,9 @@ APPROACHES = ("top_down", "angled")
 
 
 class GraspError(ValueError):
-    """No grasp at that pixel. ``reason`` is one of ``no_depth``, ``nothing_to_grasp``,
-    ``too_small``, ``too_wide``, ``too_flat``, ``collision``; the message says what to do."""
+    """No grasp at that pixel. ``reason`` is one of ``outside_image``, ``no_depth``,
+    ``nothing_to_grasp``, ``too_small``, ``too_wide``, ``too_flat``, ``collision``; the message
+    says what to do."""
 
     def __init__(self, message: str, reason: str):
         super().__init__(message)
@@ -143,7 +144,8 @@ class DepthGraspConfig:
     """Parameters of ``DepthGraspPlanner`` (metres, degrees where named ``_deg``).
 
     ``roi_radius``: how far around the pixel the planner looks. ``min_object_height``: what rises
-    less than this above the support is the support. ``edge_jump``: a depth step between
+    less than this above the support is the support; ``max_object_height``: the support is looked
+    for no further than this below the pixel (not the floor beyond the table's edge). ``edge_jump``: a depth step between
     neighbouring pixels that separates two objects. ``width_margin``: added to the object's width
     (both sides together) for the approach opening; ``min_clearance``: the object must be at
     least this much narrower than the maximum opening. ``max_grasp_depth``: the TCP goes
@@ -158,8 +160,9 @@ class DepthGraspConfig:
 
     gripper: GripperGeometry = field(default_factory=GripperGeometry)
     roi_radius: float = 0.15
+    max_object_height: float = 0.4
     min_object_height: float = 0.012
-    edge_jump: float = 0.02
+    edge_jump: float = 0.012
     seed_search_px: int = 6
     min_points: int = 30
     width_margin: float = 0.02
@@ -202,7 +205,8 @@ class DepthGraspPlanner:
     """Geometric grasps from the depth around a pixel. See the module docstring for frames.
 
     1. The support plane: the lowest surface holding a large share of the points around the
-       pixel (a 5 mm histogram of z), refined by a least-squares plane through its inliers.
+       pixel and at most ``max_object_height`` below it (a 5 mm histogram of z), refined by a
+       least-squares plane through its inliers.
     2. The object: pixels rising ``min_object_height`` above the support, connected to the seed
        pixel without a depth step larger than ``edge_jump`` (region growing on a median-filtered
        depth image, which fills D435 holes from their far side).
@@ -229,7 +233,7 @@ class DepthGraspPlanner:
         except DepthMissing as e:
             raise GraspError(f"no grasp at {where}: {e}", "no_depth") from e
         except OutsideImage as e:
-            raise GraspError(f"no grasp at {where}: {e}", "no_depth") from e
+            raise GraspError(f"no grasp at {where}: {e}", "outside_image") from e
         seg = self._segment(view, u, v, seed_depth, where)
         return self._choose(seg, where)
 
@@ -252,7 +256,9 @@ class DepthGraspPlanner:
         if np.count_nonzero(valid) < cfg.min_points:
             raise GraspError(f"no grasp at {where}: almost no depth around it; check the camera's view", "no_depth")
 
-        plane = self._support_plane(pts[valid], where)
+        seed_z = float(view.lift(u, v, seed_depth)[2])
+        near = valid & (pts[..., 2] > seed_z - cfg.max_object_height)
+        plane = self._support_plane(pts[near], where)
         height = np.full(smooth.shape, np.nan)
         height[valid] = pts[valid][:, 2] - (plane[0] * pts[valid][:, 0] + plane[1] * pts[valid][:, 1] + plane[2])
         raised = valid & (height > cfg.min_object_height)
@@ -273,8 +279,9 @@ class DepthGraspPlanner:
                 obj, colour_split = split, True
         if self._runs_off(obj):
             raise GraspError(
-                f"no grasp at {where}: the surface there extends more than {cfg.roi_radius:.2f} m from the pixel "
-                f"(or off the image), far wider than the gripper's {cfg.gripper.max_opening:.3f} m opening",
+                f"no grasp at {where}: what is there extends more than {cfg.roi_radius:.2f} m from the pixel or off "
+                f"the image (a large object, or one touching a larger one at the same depth), far wider than the "
+                f"gripper's {cfg.gripper.max_opening:.3f} m opening; move the object clear of its neighbour or pick another",
                 "too_wide")
         if np.count_nonzero(obj) < cfg.min_points:
             raise GraspError(f"no grasp at {where}: the object there is only {np.count_nonzero(obj)} px, too small "

@@ -12,6 +12,7 @@ Pixels: x right, y down; a pixel (i, j) covers [i, i+1) x [j, j+1), so its centr
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ from rovid.instruction import (
     Step,
     Symbol,
 )
-from rovid.sketch_synth import StrokePath, render_layer, resample_polyline
+from rovid.strokes import StrokePath, render_layer, resample_polyline
 
 
 @dataclass(frozen=True)
@@ -79,21 +80,68 @@ class InkMasks:
     warnings: tuple[KeypointWarning, ...] = ()
 
 
+@functools.lru_cache(maxsize=8)
+def _hue_luts(palette: Palette, widen_deg: float = 0.0) -> dict[str, np.ndarray]:
+    """Per palette colour, a 256-entry uint8 table: 1 where an OpenCV full-range hue (0..255
+    for 0..360 degrees) is within the palette's tolerance (plus widen_deg) of a reference."""
+    h = np.arange(256)
+    tol = (palette.hue_tolerance_deg + widen_deg) * 256.0 / 360.0
+    out = {}
+    for entry in palette.entries:
+        near = np.zeros(256, bool)
+        for ref_deg in entry.hues_deg:
+            ref = int(round(ref_deg * 256.0 / 360.0)) % 256
+            near |= np.abs((h - ref + 128) % 256 - 128) <= tol
+        out[entry.name] = near.astype(np.uint8)
+    return out
+
+
+def _level_lut(low: float, high: float = 1.0) -> np.ndarray:
+    """A 256-entry uint8 table: 1 for 8-bit levels in [low, high] (fractions of 255)."""
+    levels = np.arange(256)
+    return ((levels >= low * 255) & (levels <= high * 255)).astype(np.uint8)
+
+
+# Ink seen through JPEG chroma smear and anti-aliasing: a pixel within WEAK_REACH_PX of sure
+# ink that is only roughly of the ink's hue (WEAK_HUE_DEG wider) and duller still counts.
+WEAK_HUE_DEG = 10.0
+WEAK_SATURATION = 0.30
+WEAK_VALUE = 0.45
+WEAK_REACH_PX = 1
+
+
 def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
-    """Ink masks of a camera frame with a sketch on it, by hue family, saturation and value."""
+    """Ink masks of a camera frame with a sketch on it, by hue family, saturation and value.
+
+    Sure ink passes the palette's hue tolerance and saturation/value floors; around it, a
+    rim of weaker evidence (JPEG's blurred chroma at the edges of thin strokes) is added by
+    hysteresis, so a 2-px stroke stays one piece without letting large dull objects in.
+    Works with 256-entry lookup tables on the HSV planes (a few ms for 640x480).
+    """
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
-    hue = hsv[..., 0].astype(np.int16)
-    sat = hsv[..., 1]
-    bright = (sat >= palette.min_saturation * 255) & (hsv[..., 2] >= palette.min_value * 255)
-    tol = palette.hue_tolerance_deg * 256.0 / 360.0
+    hue, sat, val = cv2.split(hsv)
+    bright = cv2.LUT(sat, _level_lut(palette.min_saturation)) & cv2.LUT(val, _level_lut(palette.min_value))
+    dull = cv2.LUT(sat, _level_lut(WEAK_SATURATION)) & cv2.LUT(val, _level_lut(WEAK_VALUE))
+    reach = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * WEAK_REACH_PX + 1, 2 * WEAK_REACH_PX + 1)) if WEAK_REACH_PX else None
+    kernel = np.ones((3, 3), np.uint8)
+    sure_hue, weak_hue = _hue_luts(palette), _hue_luts(palette, WEAK_HUE_DEG)
     masks = {}
     for entry in palette.entries:
-        near = np.zeros(hue.shape, bool)
-        for h in entry.hues_deg:
-            ref = int(round(h * 256.0 / 360.0)) % 256
-            near |= np.abs((hue - ref + 128) % 256 - 128) <= tol
-        mask = (near & bright & (sat <= entry.max_saturation * 255)).astype(np.uint8)
-        masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        cap = cv2.LUT(sat, _level_lut(0.0, entry.max_saturation)) if entry.max_saturation < 1.0 else None
+        sure = cv2.LUT(hue, sure_hue[entry.name]) & bright
+        weak = cv2.LUT(hue, weak_hue[entry.name]) & dull
+        if cap is not None:
+            sure &= cap
+            weak &= cap
+        if WEAK_REACH_PX > 0:
+            mask = sure | (weak & cv2.dilate(sure, reach))
+        else:  # hysteresis: every weak region that holds sure ink
+            n, labels = cv2.connectedComponents(weak | sure, connectivity=8)
+            keep = np.zeros(n, np.uint8)
+            keep[np.unique(labels[sure > 0])] = 1
+            keep[0] = 0
+            mask = keep[labels]
+        masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     h, w = rgb.shape[:2]
     return InkMasks(w, h, masks)
 
@@ -312,8 +360,9 @@ class Edge:
     b: int
     pts: np.ndarray
 
-    @property
+    @functools.cached_property
     def length(self) -> float:
+        """Arc length in pixels (pts is never changed after construction)."""
         return float(np.hypot(*np.diff(self.pts, axis=0).T).sum()) if len(self.pts) > 1 else 0.0
 
     def from_node(self, n: int) -> np.ndarray:
@@ -399,7 +448,9 @@ def build_graph(comp: np.ndarray, hw: float) -> Graph:
         pix = np.flatnonzero(lab == j)
         node_of[pix] = len(nodes)
         nodes.append(Node("junction", np.array([(pix % w).mean() + 0.5, (pix // w).mean() + 0.5])))
-    edges = _trace_edges(flat, idx, node_of, offs, w, nodes)
+    edges = _trace_chains(flat, idx, node_of, offs, w, nodes)
+    if edges is None:  # a skeleton piece that is not a simple chain: walk it pixel by pixel
+        edges = _trace_edges(flat, idx, node_of, offs, w, nodes)
     return Graph(nodes, edges, hw)
 
 
@@ -407,6 +458,83 @@ def _add_point_nodes(nodes: list[Node], node_of: np.ndarray, pix: np.ndarray, w:
     for p in pix:
         node_of[p] = len(nodes)
         nodes.append(Node(kind, np.array([p % w + 0.5, p // w + 0.5])))
+
+
+def _trace_chains(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: np.ndarray, w: int,
+                  nodes: list[Node]) -> list[Edge] | None:
+    """Every chain of skeleton pixels between nodes, ordered by contour following (C speed).
+
+    The non-node skeleton pixels fall apart into simple chains (each pixel has two skeleton
+    neighbours); the outer contour of a one-pixel-wide chain runs along it and back, so one
+    end's first appearance in the contour starts the chain in order. Node-free closed chains
+    get a node of their own. Returns None when some chain is not simple, for the caller to
+    fall back to the pixel walk.
+    """
+    h = len(flat) // w
+    is_node = node_of >= 0
+    edges: list[Edge] = []
+    nidx = idx[is_node[idx]]
+    for off in offs[2:6]:  # E, SE, S, SW: each unordered pair of touching node pixels once
+        q = nidx + off
+        touch = is_node[q] & (node_of[q] != node_of[nidx])
+        for a, b in zip(nidx[touch], q[touch]):
+            edges.append(Edge(int(node_of[a]), int(node_of[b]), _xy(np.array([a, b]), w)))
+    chain = (flat > 0) & ~is_node
+    cidx = np.flatnonzero(chain)
+    if len(cidx) == 0:
+        return edges
+    chain_u8 = chain.astype(np.uint8)
+    n_chain_nb = _POPCOUNT[_codes(chain_u8, cidx, offs)]
+    node_nb = np.zeros((len(cidx), 8), np.int64)  # the touching node pixel per direction, or -1
+    for k, off in enumerate(offs):
+        q = cidx + off
+        node_nb[:, k] = np.where(is_node[q], q, -1)
+    touches = (node_nb >= 0).any(axis=1)
+    is_end = np.zeros(len(flat), bool)
+    is_end[cidx[touches | (n_chain_nb < 2)]] = True
+    row_of = np.full(len(flat), -1, np.int64)
+    row_of[cidx] = np.arange(len(cidx))
+    contours, hierarchy = cv2.findContours(chain_u8.reshape(h, w), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    seen = 0
+    for contour, (_, _, _, parent) in zip(contours, hierarchy[0]):
+        if parent >= 0:
+            continue
+        seq = contour[:, 0, 1].astype(np.int64) * w + contour[:, 0, 0]
+        uniq = np.unique(seq)
+        k = len(uniq)
+        seen += k
+        if k == 1 and not touches[row_of[uniq[0]]]:
+            continue  # an isolated pixel
+        ends = uniq[is_end[uniq]]
+        if len(ends) == 0:  # a closed loop with no node on it
+            if len(seq) != k:
+                return None
+            start = int(np.argmin(seq))
+            ordered = np.roll(seq, -start)
+            node_of[ordered[0]] = len(nodes)
+            nodes.append(Node("junction", _xy(ordered[:1], w)[0]))
+            edges.append(Edge(len(nodes) - 1, len(nodes) - 1, _xy(np.append(ordered, ordered[0]), w)))
+            continue
+        if len(ends) > 2:
+            return None
+        first = int(np.flatnonzero(np.isin(seq, ends))[0])
+        ordered = np.roll(seq, -first)[:k]
+        if len(np.unique(ordered)) != k or (k > 1 and (len(ends) != 2 or not is_end[ordered[-1]])):
+            return None
+        step = np.abs(np.diff(ordered))
+        if k > 1 and not np.all(np.isin(step, np.abs(offs))):
+            return None
+        na = node_nb[row_of[ordered[0]]]
+        na = na[na >= 0]
+        nb = node_nb[row_of[ordered[-1]]]
+        nb = nb[(nb >= 0) & ((nb != na[0]) if len(na) else True)] if k == 1 else nb[nb >= 0]
+        if len(na) == 0 or len(nb) == 0:
+            return None
+        pix = np.concatenate([[na[0]], ordered, [nb[0]]])
+        edges.append(Edge(int(node_of[na[0]]), int(node_of[nb[0]]), _xy(pix, w)))
+    if seen != len(cidx):
+        return None
+    return edges
 
 
 def _trace_edges(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: np.ndarray, w: int,
@@ -638,27 +766,28 @@ def _circle_confidence(fit: EllipseFit) -> float:
 
 def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
     """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a node."""
-    cands: list[tuple[set[int], np.ndarray]] = []
+    cands: list[tuple[set[int], np.ndarray, float]] = []
     for i, e in enumerate(g.edges):
-        cands.append(({i}, e.pts))
+        cands.append(({i}, e.pts, e.length))
     for n in range(len(g.nodes)):
         inc = g.incident(n)
         for x in range(len(inc)):
             for y in range(x + 1, len(inc)):
                 if inc[x] != inc[y]:
                     pts = np.concatenate([g.edges[inc[x]].from_node(n)[::-1], g.edges[inc[y]].from_node(n)])
-                    cands.append(({inc[x], inc[y]}, pts))
+                    cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length))
     ring_max = max(13.0, 4.6 * g.half_width)
     loops: list[_Loop] = []
     taken: set[int] = set()
     scored = []
-    for edges, pts in cands:
+    for edges, pts, arc in cands:
+        if len(pts) < 8 or not _could_be_loop(pts, arc):
+            continue
         fit = fit_ellipse(pts)
         if fit is None or fit.coverage_deg < config.min_circle_coverage_deg or fit.residual > 0.13:
             continue
         if fit.radius < max(3.0, 1.5 * g.half_width):
             continue
-        arc = float(np.hypot(*np.diff(pts, axis=0).T).sum())
         if arc > 1.35 * 2 * math.pi * fit.radius:  # more than a loop's worth of stroke: not one circle
             continue
         scored.append((fit.coverage_deg - 100 * fit.residual - 0.01 * len(edges), edges, fit))
@@ -669,6 +798,13 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
         nodes = {g.edges[i].a for i in edges} | {g.edges[i].b for i in edges}
         loops.append(_Loop(fit, edges, nodes, fit.radius < ring_max))
     return loops
+
+
+def _could_be_loop(pts: np.ndarray, arc: float) -> bool:
+    """Cheap necessary test before an ellipse fit: a stroke sweeping >= 290 degrees around a
+    centre is long for its extent and ends near where it started (any aspect up to 1:6)."""
+    span = float(np.hypot(*np.ptp(pts, axis=0)))
+    return arc >= 1.4 * span and float(np.hypot(*(pts[0] - pts[-1]))) <= 0.6 * span
 
 
 def _absorb_overshoots(g: Graph, loops: list[_Loop], used: set[int]) -> None:
@@ -876,18 +1012,36 @@ def _overlap_warning(g: Graph, n: int, offset: np.ndarray, comp: np.ndarray) -> 
 # ---------------------------------------------------------------- steps
 
 
+def ink_components(mask: np.ndarray, min_area: int, border: int = 3):
+    """Each 8-connected component of a 0/1 mask with at least min_area pixels, as
+    (x, y, w, h, crop): its bounding box and a 0/1 crop of it alone with a zero border.
+
+    Outer contours find the components (much faster than labelling the whole image); each is
+    then labelled inside its own box only.
+    """
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return
+    outer = [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0]  # not holes
+    for contour in sorted(outer, key=lambda c: (int(c[0, 0, 1]), int(c[0, 0, 0]))):  # raster order
+        x, y, w, h = cv2.boundingRect(contour)
+        if w * h < min_area:
+            continue
+        box = mask[y:y + h, x:x + w]
+        _, labels = cv2.connectedComponents(box, connectivity=8)
+        cx, cy = contour[0, 0]
+        comp = (labels == labels[cy - y, cx - x]).astype(np.uint8)
+        if cv2.countNonZero(comp) < min_area:
+            continue
+        yield x, y, w, h, cv2.copyMakeBorder(comp, border, border, border, border, cv2.BORDER_CONSTANT, value=0)
+
+
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig) -> tuple[list[Symbol], list[KeypointWarning]]:
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     arrows: list[tuple[Arrow, np.ndarray]] = []
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
-    for i in range(1, n):
-        x, y, w, h, area = (int(v) for v in stats[i])
-        if area < config.min_ink_area_px:
-            continue
-        comp = np.zeros((h + 6, w + 6), np.uint8)
-        comp[3:-3, 3:-3] = labels[y:y + h, x:x + w] == i
+    for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:
             small.append((region, comp))

@@ -32,8 +32,7 @@ from rovid.instruction import (
     Step,
     Symbol,
 )
-
-SUPERSAMPLE = 4  # anti-aliasing: strokes are drawn at 4x and area-averaged down
+from rovid.strokes import StrokePath, render_layer, resample_polyline
 
 
 class Style(str, enum.Enum):
@@ -104,28 +103,6 @@ SymbolSpec = ArrowSpec | CircleSpec
 
 
 @dataclass(frozen=True)
-class StrokePath:
-    """One pen stroke: centreline points (N, 2), widths (N,) and times (N,) in seconds.
-
-    filled: the closed polygon through the points is filled (Geometric arrowheads).
-    """
-
-    points: np.ndarray
-    widths: np.ndarray
-    times: np.ndarray
-    color: RGB
-    filled: bool = False
-
-    def to_json(self) -> dict[str, Any]:
-        pts = [[round(float(x), 2), round(float(y), 2), round(float(t), 4)]
-               for (x, y), t in zip(self.points, self.times)]
-        out: dict[str, Any] = {"color": list(self.color), "width": round(float(np.mean(self.widths)), 2), "points": pts}
-        if self.filled:
-            out["fill"] = True
-        return out
-
-
-@dataclass(frozen=True)
 class SynthSketch:
     """A synthesised sketch: composited RGB image, RGBA layer, vector strokes, ground truth."""
 
@@ -164,20 +141,6 @@ class DrawOptions:
 
 
 # ---------------------------------------------------------------- geometry of one stroke
-
-
-def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Points every `spacing` pixels of arc length along a polyline, both ends included."""
-    pts = np.asarray(points, dtype=np.float64)
-    if len(pts) < 2:
-        return pts.copy()
-    seg = np.hypot(*np.diff(pts, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 1e-9:
-        return pts[:1].copy()
-    n = max(1, int(round(s[-1] / spacing)))
-    targets = np.linspace(0.0, s[-1], n + 1)
-    return np.stack([np.interp(targets, s, pts[:, 0]), np.interp(targets, s, pts[:, 1])], axis=1)
 
 
 def _bezier(p0: np.ndarray, c1: np.ndarray, c2: np.ndarray, p3: np.ndarray) -> np.ndarray:
@@ -312,26 +275,30 @@ def _draw_arrow(d: _Drawing, spec: ArrowSpec) -> Arrow:
     direction = (head - tail) / max(float(np.linalg.norm(head - tail)), 1e-9)
     w = d.opts.stroke_width_px
     start, gt_tail = tail, tail
+    extent = w / 2  # how far the tail marker reaches from the tail, for the digit to clear it
     if spec.tail_marker == "circle":
         d.add(_ellipse(d, tail, spec.circle_radius))
         d.symbols.append(Circle((float(tail[0]), float(tail[1])), spec.circle_radius, arm=spec.arm))
         start = tail + direction * spec.circle_radius
         gt_tail = start
+        extent = _ELLIPSE_REACH * spec.circle_radius + w / 2
     elif spec.tail_marker == "ring":
         r = max(6.0, 1.5 * w)
         d.add(_ellipse(d, tail, r))
         start = tail + direction * r
+        extent = _ELLIPSE_REACH * r + w / 2
     elif spec.tail_marker == "dot":
         dot = max(9.0, 2.8 * w)
         d.add(np.stack([tail, tail + direction * 0.5]), width=dot)
         start = tail + direction * dot * 0.4
+        extent = dot * 0.6
     path = _shaft(d, start, head, spec.bend)
     _draw_head(d, path)
     full = path if spec.tail_marker in ("none", "circle") else np.concatenate([gt_tail[None], path])
     arrow = Arrow((float(gt_tail[0]), float(gt_tail[1])), _waypoints(full, d.opts.waypoint_spacing_px),
                   (float(head[0]), float(head[1])), arm=spec.arm)
     if spec.arm is not None:
-        _draw_digit(d, spec.arm, tail - direction * (max(18.0, 2 * w) + (spec.circle_radius if spec.tail_marker == "circle" else 0)))
+        _draw_digit(d, spec.arm, tail - direction * (extent + _DIGIT_GAP_PX + w + _DIGIT_HALF_PX))
     return arrow
 
 
@@ -349,10 +316,19 @@ def _draw_circle(d: _Drawing, spec: CircleSpec) -> Circle:
         _draw_head(d, arc)
         rotation = Arrow(tuple(arc[0]), _waypoints(arc, d.opts.waypoint_spacing_px), tuple(arc[-1]))
     if spec.arm is not None:
-        ring = spec.radius if rotation is None else spec.radius * 1.15 + 2.5 * d.opts.stroke_width_px + 8
-        _draw_digit(d, spec.arm, center + np.array([-1.0, -1.0]) / math.sqrt(2) * (ring + 22))
+        w = d.opts.stroke_width_px
+        ring = spec.radius if rotation is None else spec.radius * 1.15 + 2.5 * w + 8
+        reach = _ELLIPSE_REACH * ring + w / 2 + _DIGIT_GAP_PX + w + _DIGIT_HALF_PX
+        _draw_digit(d, spec.arm, center + np.array([-1.0, -1.0]) / math.sqrt(2) * reach)
     return Circle((float(center[0]), float(center[1])), float(spec.radius), arm=spec.arm, rotation=rotation)
 
+
+# A person writes the arm digit beside a symbol, not on it: the digit's centre keeps its own
+# half-size (_DIGIT_HALF_PX, the tallest digit's), a gap and a pen width clear of the symbol's
+# ink; drawn circles reach up to _ELLIPSE_REACH times their radius (aspect 0.75 and wobble).
+_DIGIT_HALF_PX = 11.0
+_DIGIT_GAP_PX = 6.0
+_ELLIPSE_REACH = 1.2
 
 _DIGITS = {
     1: [np.array([[0.15, 0.3], [0.5, 0.0], [0.5, 1.0]])],
@@ -370,49 +346,6 @@ def _draw_digit(d: _Drawing, digit: int, center: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------- rendering
-
-
-def _stroke_alpha(stroke: StrokePath, shape: tuple[int, int]) -> tuple[np.ndarray, tuple[int, int]]:
-    """Coverage (0..1) of one stroke over its bounding box, and the box's top-left pixel."""
-    h, w = shape
-    pad = float(stroke.widths.max()) / 2 + 2
-    x0 = int(max(0, math.floor(stroke.points[:, 0].min() - pad)))
-    y0 = int(max(0, math.floor(stroke.points[:, 1].min() - pad)))
-    x1 = int(min(w, math.ceil(stroke.points[:, 0].max() + pad)))
-    y1 = int(min(h, math.ceil(stroke.points[:, 1].max() + pad)))
-    if x1 <= x0 or y1 <= y0:
-        return np.zeros((0, 0), np.float32), (0, 0)
-    ss = SUPERSAMPLE
-    canvas = np.zeros(((y1 - y0) * ss, (x1 - x0) * ss), np.uint8)
-    fix = 16  # cv2 sub-pixel shift of 4 bits
-    pts = ((stroke.points - [x0, y0]) * ss - 0.5) * fix
-    if stroke.filled:
-        cv2.fillPoly(canvas, [np.round(pts).astype(np.int32)], 255, cv2.LINE_8, 4)
-    else:
-        dense = resample_polyline(stroke.points, 0.4)
-        widths = np.interp(np.linspace(0, 1, len(dense)), np.linspace(0, 1, len(stroke.widths)), stroke.widths)
-        dense_pts = np.round(((dense - [x0, y0]) * ss - 0.5) * fix).astype(np.int64)
-        for (cx, cy), wd in zip(dense_pts, widths):
-            cv2.circle(canvas, (int(cx), int(cy)), int(round(wd / 2 * ss * fix)), 255, -1, cv2.LINE_8, 4)
-    small = cv2.resize(canvas, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
-    return small.astype(np.float32) / 255.0, (x0, y0)
-
-
-def render_layer(strokes: Sequence[StrokePath], width: int, height: int, opacity: float = 1.0) -> np.ndarray:
-    """The sketch alone as an RGBA uint8 layer (straight alpha), strokes in drawing order."""
-    color = np.zeros((height, width, 3), np.float32)
-    alpha = np.zeros((height, width), np.float32)
-    for stroke in strokes:
-        a, (x0, y0) = _stroke_alpha(stroke, (height, width))
-        if a.size == 0:
-            continue
-        sl = np.s_[y0:y0 + a.shape[0], x0:x0 + a.shape[1]]
-        a = a * opacity
-        new_alpha = a + alpha[sl] * (1 - a)
-        premult = np.asarray(stroke.color, np.float32) * a[..., None] + color[sl] * (alpha[sl] * (1 - a))[..., None]
-        color[sl] = premult / np.maximum(new_alpha, 1e-6)[..., None]
-        alpha[sl] = new_alpha
-    return np.dstack([np.clip(color + 0.5, 0, 255), np.clip(alpha * 255 + 0.5, 0, 255)]).astype(np.uint8)
 
 
 def composite(background: np.ndarray, layer: np.ndarray) -> np.ndarray:

@@ -39,6 +39,8 @@ class Keypoint3D:
     pixel: tuple[float, float]
     point: NDArray[np.float64]
     grasp: "Grasp | None" = None
+    no_grasp: str = ""  # why no grasp could be planned here, when one was tried
+    no_grasp_reason: str = ""  # its GraspError reason code (e.g. "too_wide")
 
 
 class ArgType(enum.Enum):
@@ -61,7 +63,9 @@ class SkillConfig:
     """Heights [m]: ``travel_height`` above the table for moves between steps,
     ``approach_height`` above a grasp or place pose, ``clearance`` of the carried object over
     the surface along a path; ``press_depth`` below the touched surface; ``arc_step`` [rad]
-    between rotation waypoints; epsilons [m] for waypoints along a path and at its end."""
+    between rotation waypoints; epsilons [m] for waypoints along a path and at its end;
+    ``hook_offset`` [m] behind a handle (pull) or before a contact (push) where the closed
+    fingers go down, ``hook_depth`` [m] below the surface seen there."""
 
     travel_height: float = 0.2
     approach_height: float = 0.08
@@ -73,6 +77,8 @@ class SkillConfig:
     final_epsilon: float = 0.003
     rotation_epsilon: float = np.radians(1.5)
     grip_force: float = 40.0
+    hook_offset: float = 0.03
+    hook_depth: float = 0.025
     max_opening: float = 0.085
 
 
@@ -139,7 +145,7 @@ def grasp(state: CompileState, target: Keypoint3D) -> None:
     the planned width, descend, close."""
     g = target.grasp
     if g is None:
-        raise SkillError(f"grasp({target.name}): no grasp was planned at that keypoint")
+        raise SkillError(f"grasp({target.name}): no grasp at that keypoint: {target.no_grasp or 'none was planned'}")
     if state.held_offset is not None:
         raise SkillError(f"grasp({target.name}): the gripper already holds an object; release() first")
     approach = g.pose[:3, 3] - g.pose[:3, 2] * state.config.approach_height
@@ -205,27 +211,46 @@ def press(state: CompileState, target: Keypoint3D) -> None:
     state.go([state.at(above)], label="back off")
 
 
-def pull(state: CompileState, path: Sequence[Keypoint3D]) -> None:
-    """Grasp the handle at the path's start and drag it along the path at handle height
-    (drawers, doors), then let go."""
+def _hook_line(state: CompileState, path: Sequence[Keypoint3D], name: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """The unit direction of ``path`` in the table plane, and the height to hook at: a
+    ``hook_depth`` below the surface seen at the path's start."""
     if len(path) < 2:
-        raise SkillError("pull(path): the path needs a start (the handle) and an end")
-    grasp(state, path[0])
-    z = state.pose[2, 3]
-    state.go([state.at(np.array([*kp.point[:2], z])) for kp in path[1:]], label="pull")
-    release(state)
+        raise SkillError(f"{name}(path): the path needs a start (on the handle) and an end")
+    d = path[-1].point[:2] - path[0].point[:2]
+    if np.linalg.norm(d) < 0.01:
+        raise SkillError(f"{name}(path): the path is shorter than 1 cm")
+    return path[0].point, d / np.linalg.norm(d), float(path[0].point[2] - state.config.hook_depth)
+
+
+def pull(state: CompileState, path: Sequence[Keypoint3D]) -> None:
+    """Open a drawer or door: closed fingers go down just behind the handle at the path's
+    start (``hook_offset`` against the pull), drag it along the path, and lift out."""
+    start, direction, z = _hook_line(state, path, "pull")
+    state.steps.append(GripperAction(0.0, label="close to hook"))
+    hook = np.array([*(start[:2] - direction * state.config.hook_offset), z])
+    _travel(state, hook, _yaw_across(state, direction), label="hook the handle")
+    drag = [np.array([*(kp.point[:2] - direction * state.config.hook_offset), z]) for kp in path[1:]]
+    state.go([state.at(p) for p in drag], label="pull", final_epsilon=state.config.path_epsilon)
+    state.go([state.at(state.pose[:3, 3] + [0, 0, state.config.approach_height])], label="lift out")
 
 
 def push(state: CompileState, path: Sequence[Keypoint3D]) -> None:
-    """Close the fingers, go to the path's start at the surface height there, and push along
-    the path (drawers closed, objects slid)."""
-    if len(path) < 2:
-        raise SkillError("push(path): the path needs a start and an end")
+    """Close a drawer or slide an object: closed fingers go down just in front of the path's
+    start (``hook_offset`` before it), push along the path, and lift out."""
+    start, direction, z = _hook_line(state, path, "push")
     state.steps.append(GripperAction(0.0, label="close to push"))
-    z = path[0].point[2]
-    _travel(state, np.array([*path[0].point[:2], z]), None, label="approach push")
-    state.go([state.at(np.array([*kp.point[:2], z])) for kp in path[1:]], label="push")
-    state.go([state.at(state.pose[:3, 3] + [0, 0, state.config.approach_height])], label="back off")
+    contact = np.array([*(start[:2] - direction * state.config.hook_offset), z])
+    _travel(state, contact, _yaw_across(state, direction), label="approach push")
+    shove = [np.array([*kp.point[:2], z]) for kp in path[1:]]
+    state.go([state.at(p) for p in shove], label="push", final_epsilon=state.config.path_epsilon)
+    state.go([state.at(state.pose[:3, 3] + [0, 0, state.config.approach_height])], label="lift out")
+
+
+def _yaw_across(state: CompileState, direction: np.ndarray) -> np.ndarray:
+    """Top-down orientation with the finger pads' flat side facing ``direction``."""
+    y = np.array([-direction[1], direction[0], 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.column_stack([np.cross(y, z), y, z])
 
 
 KP, PATH, NUM = ArgType.KEYPOINT, ArgType.PATH, ArgType.NUMBER

@@ -94,31 +94,31 @@ class TargetBuilder:
     def _symbol(self, symbol: Arrow | Circle, where: str) -> SymbolTargets:
         if isinstance(symbol, Arrow):
             return ArrowTargets(
-                tail=self.keypoint("tail", symbol.tail, where, grasp=True),
+                tail=self.keypoint("tail", symbol.tail, where, grasp=True),  # a drawer handle may not be graspable
                 waypoints=tuple(self.keypoint(f"waypoint_{i + 1}", p, where) for i, p in enumerate(symbol.waypoints)),
                 head=self.keypoint("head", symbol.head, where),
                 arm=symbol.arm,
             )
-        center = self.keypoint("center", symbol.center, where, grasp=True, grasp_required=False)
+        center = self.keypoint("center", symbol.center, where, grasp=True)
         angle = None if symbol.rotation is None else self.swept_angle(symbol.rotation, center)
         return CircleTargets(center, angle, symbol.arm)
 
-    def keypoint(self, name: str, p: Point, where: str, grasp: bool = False, grasp_required: bool = True) -> Keypoint3D:
-        """The keypoint ``name`` at sketch point ``p``, lifted to the surface under it."""
+    def keypoint(self, name: str, p: Point, where: str, grasp: bool = False) -> Keypoint3D:
+        """The keypoint ``name`` at sketch point ``p``, lifted to the surface under it; with
+        ``grasp``, the grasp there or why there is none."""
         u, v = to_view_pixel(p)
         try:
             point = self.view.lift(u, v)
         except (DepthMissing, OutsideImage) as e:
             raise TargetError(f"{where}: the {name} at pixel ({p[0]:.0f}, {p[1]:.0f}) has no 3D point: {e}") from e
-        planned = None
+        planned, why, reason = None, "", ""
         if grasp:
             try:
                 planned = self.grasps.plan(self.view, (u, v))
             except GraspError as e:
-                if grasp_required:
-                    raise TargetError(f"{where}: no grasp at the {name} (pixel {p[0]:.0f}, {p[1]:.0f}): {e}") from e
-                log.info("%s: %s is not graspable (%s); using it as a point", where, name, e)
-        return Keypoint3D(name, (float(p[0]), float(p[1])), point, planned)
+                why, reason = str(e), e.reason
+                log.info("%s: nothing to grasp at the %s (%s); it stays a point", where, name, e)
+        return Keypoint3D(name, (float(p[0]), float(p[1])), point, planned, why, reason)
 
     def swept_angle(self, arrow: Arrow, center: Keypoint3D) -> float:
         """Signed angle [rad] the curved arrow sweeps about the centre, measured on the

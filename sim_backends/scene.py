@@ -72,6 +72,14 @@ def build_tabletop(client: int, seed: int, *, n_objects: int = 4, n_distractors:
     return scene
 
 
+def place_object(client: int, scene: Scene, spec: ObjectSpec, xy: tuple[float, float], yaw: float = 0.0) -> int:
+    """Add a named object standing on the table at ``xy`` [m] with ``yaw`` [rad]."""
+    if spec.name in scene.objects:
+        raise ValueError(f"scene already has an object called {spec.name}")
+    scene.objects[spec.name] = _primitive(client, spec, np.asarray(xy, float), yaw)
+    return scene.objects[spec.name]
+
+
 def _free_spot(rng: np.random.Generator, taken: list[np.ndarray], min_gap: float = 0.09) -> np.ndarray:
     for _ in range(1000):
         xy = np.array([rng.uniform(0.27, 0.58), rng.uniform(-0.28, 0.28)])
@@ -123,7 +131,7 @@ def _drawer(client: int, position: tuple[float, float]) -> int:
     """A fixed cabinet (open towards -x, the arm) with one drawer on a prismatic joint
     (joint 0, 0 = closed, up to 0.18 m open) and a bar handle."""
     x, y = position
-    w, d, h, t = 0.2, 0.22, 0.14, 0.01  # outer width (y), depth (x), height, wall thickness [m]
+    w, d, h, t = 0.2, 0.22, 0.09, 0.01  # outer width (y), depth (x), height, wall thickness [m]
     walls = [  # (half extents, centre relative to the cabinet origin)
         ((d / 2, w / 2, t / 2), (0, 0, h - t / 2)),
         ((d / 2, w / 2, t / 2), (0, 0, t / 2)),
@@ -132,7 +140,7 @@ def _drawer(client: int, position: tuple[float, float]) -> int:
         ((t / 2, w / 2, h / 2), (d / 2 - t / 2, 0, h / 2)),
     ]
     cab_col = p.createCollisionShapeArray([p.GEOM_BOX] * 5, halfExtents=[wl[0] for wl in walls], collisionFramePositions=[wl[1] for wl in walls], physicsClientId=client)
-    cab_vis = p.createVisualShapeArray([p.GEOM_BOX] * 5, halfExtents=[wl[0] for wl in walls], visualFramePositions=[wl[1] for wl in walls], rgbaColors=[(0.35, 0.55, 0.75, 1)] * 5, physicsClientId=client)
+    cab_vis = p.createVisualShapeArray([p.GEOM_BOX] * 5, halfExtents=[wl[0] for wl in walls], visualFramePositions=[wl[1] for wl in walls], rgbaColors=[(0.62, 0.6, 0.56, 1)] * 5, physicsClientId=client)
     dw, dd, dh = w / 2 - t - 0.004, d / 2 - t, (h - 2 * t) / 2 - 0.006  # drawer half extents
     parts = [
         ((dd, dw, 0.004), (0, 0, -dh + 0.004)),  # bottom
@@ -140,9 +148,9 @@ def _drawer(client: int, position: tuple[float, float]) -> int:
         ((0.004, dw, dh), (dd, 0, 0)),  # back
         ((dd, 0.004, dh), (0, dw, 0)),
         ((dd, 0.004, dh), (0, -dw, 0)),
-        ((0.01, 0.05, 0.008), (-dd - 0.025, 0, 0.01)),  # handle bar
-        ((0.011, 0.006, 0.008), (-dd - 0.012, 0.045, 0.01)),  # handle posts
-        ((0.011, 0.006, 0.008), (-dd - 0.012, -0.045, 0.01)),
+        ((0.008, 0.05, 0.008), (-dd - 0.055, 0, 0.03)),  # handle bar near the top, 43 mm clear of the front
+        ((0.0255, 0.006, 0.008), (-dd - 0.0295, 0.045, 0.03)),  # handle posts
+        ((0.0255, 0.006, 0.008), (-dd - 0.0295, -0.045, 0.03)),
     ]
     colours = [(0.9, 0.9, 0.88, 1)] * 5 + [(0.15, 0.15, 0.15, 1)] * 3
     dr_col = p.createCollisionShapeArray([p.GEOM_BOX] * len(parts), halfExtents=[q[0] for q in parts], collisionFramePositions=[q[1] for q in parts], physicsClientId=client)

@@ -42,6 +42,7 @@ class SimArmConfig:
     max_tcp_speed: float | None = None  # m/s
     max_tcp_rot_speed: float = 1.0  # rad/s
     control_rates_hz: tuple[float, ...] = (20.0, 50.0, 100.0, 125.0)
+    calibration_board: str | None = None  # a calibration.board spec held in the gripper (sim_backends.calib_board)
 
     def __post_init__(self) -> None:
         if self.model not in ("xarm6", "ur5"):
@@ -56,6 +57,10 @@ class SimArmConfig:
             raise ConfigError(f"max_tcp_rot_speed: {self.max_tcp_rot_speed} rad/s must be in (0, 3]")
         if not self.control_rates_hz or any(r <= 0 or r > 250 for r in self.control_rates_hz):
             raise ConfigError(f"control_rates_hz: {self.control_rates_hz} must be rates in (0, 250] Hz")
+        if self.calibration_board is not None:
+            from sim_backends.calib_board import check_board_spec
+
+            check_board_spec(self.calibration_board)
 
 
 class SimArm(Arm):
@@ -74,6 +79,10 @@ class SimArm(Arm):
             gripper_max_opening=GRIPPER_MAX_OPENING,
         )
         self.urdf = compose_urdf(self.robot)
+        if config.calibration_board is not None:
+            from sim_backends.calib_board import with_board
+
+            self.urdf = with_board(self.urdf, config.calibration_board)
         self.kinematics = ArmKinematics(self.urdf, self.robot.joints)
         info = ArmInfo(**{**info.__dict__, "joint_lower": tuple(self.kinematics.lower), "joint_upper": tuple(self.kinematics.upper)})
         super().__init__(name, info)
@@ -144,7 +153,7 @@ class SimArm(Arm):
             client = self.world.require_open(f"arm {self.name}")
             joints = p.getJointStates(self.body, self._joint_ids, physicsClientId=client)
             fingers = p.getJointStates(self.body, self._finger_ids, physicsClientId=client)
-            t = self.world.time
+            t = self.world.stamp()
         q = np.array([s[0] for s in joints])
         return ArmState(
             timestamp=t,

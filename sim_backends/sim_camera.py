@@ -98,7 +98,7 @@ class SimCamera(Camera):
     def _read(self, timeout: float) -> Frame:
         with self.world.lock:
             client = self.world.require_open(f"camera {self.name}")
-            t = self.world.time
+            t = self.world.stamp()
             _, _, rgba, zbuf, seg = p.getCameraImage(
                 self.config.width, self.config.height, viewMatrix=self._view_matrix(),
                 projectionMatrix=self._projection_matrix(), renderer=p.ER_TINY_RENDERER,

@@ -1,9 +1,14 @@
 """The shared pybullet world of a sim cell, its clock, and its ground truth.
 
 One ``SimWorld`` per cell (kept in the cell context under ``"sim.world"``); its arms and
-cameras open it on connect and release it on close. Time advances only when someone sleeps
-on the ``SimClock`` (or an arm blocks in stop / gripper), in whole physics steps, so a run
-is faster than real time unless ``realtime = true``.
+cameras open it on connect and release it on close.
+
+Two ways to run time:
+- default: time advances only when someone sleeps on the ``SimClock`` (the cell's clock) or
+  an arm blocks in stop / gripper, in whole physics steps: faster than real time.
+- ``realtime = true``: a physics thread steps on wall-clock deadlines, like hardware that
+  moves whether or not anyone watches; the cell keeps the wall clock and device timestamps
+  are on it.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from drivers.cell import Cell, CellContext
 from drivers.config import build_device_config, DeviceSpec
 from drivers.errors import ConfigError, ConnectionLost
 from drivers.poses import Pose, make_pose, quat_to_matrix
-from sim_backends.scene import Scene, build_tabletop
+from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 
 log = logging.getLogger(__name__)
 WORLD_KEY = "sim.world"
@@ -61,6 +66,8 @@ class SimWorld:
         self._users = 0
         self._steps = 0
         self._wall_start = 0.0
+        self._stepper: threading.Thread | None = None
+        self._stop_stepper = threading.Event()
 
     @classmethod
     def of(cls, context: CellContext) -> "SimWorld":
@@ -68,7 +75,8 @@ class SimWorld:
         def make() -> "SimWorld":
             spec = DeviceSpec("section", "sim", "sim", context.section("sim"))
             world = cls(build_device_config(SimWorldConfig, spec, context.config.source))
-            context.provide_clock(SimClock(world), owner="sim")
+            if not world.config.realtime:
+                context.provide_clock(SimClock(world), owner="sim")
             return world
         return context.shared(WORLD_KEY, make)
 
@@ -76,6 +84,10 @@ class SimWorld:
     def time(self) -> float:
         """Simulated time [s] since the world opened."""
         return self._steps * self.dt
+
+    def stamp(self) -> float:
+        """Timestamp [s] for device readings, on the cell's clock (sim time, or wall time)."""
+        return self._wall_start + self.time if self.config.realtime else self.time
 
     @property
     def is_open(self) -> bool:
@@ -92,9 +104,14 @@ class SimWorld:
         """Drop one user; the last one disconnects pybullet."""
         with self.lock:
             self._users = max(0, self._users - 1)
-            if self._users == 0 and self.client >= 0:
+            last = self._users == 0 and self.client >= 0
+        if last:
+            self._stop_stepper.set()
+            if self._stepper is not None:
+                self._stepper.join()
+            with self.lock:
                 p.disconnect(self.client)
-                self.client, self.scene = -1, None
+                self.client, self.scene, self._stepper = -1, None, None
 
     def _open(self) -> None:
         self.client = p.connect(p.DIRECT)
@@ -108,8 +125,27 @@ class SimWorld:
                                         n_distractors=self.config.distractors, drawer=self.config.drawer)
         else:
             self.scene = build_tabletop(self.client, self.config.seed, n_objects=0, n_distractors=0, drawer=False)
-        self.settle(0.3)
-        log.info("sim world open: seed %d, %d objects", self.config.seed, len(self.scene.objects))
+        for _ in range(int(0.3 / self.dt)):  # let the objects settle on the table
+            p.stepSimulation(physicsClientId=self.client)
+        self._steps, self._wall_start = 0, time.monotonic()
+        if self.config.realtime:
+            self._stop_stepper.clear()
+            self._stepper = threading.Thread(target=self._step_in_real_time, name="sim-physics", daemon=True)
+            self._stepper.start()
+        log.info("sim world open: seed %d, %d objects%s", self.config.seed, len(self.scene.objects),
+                 ", real time" if self.config.realtime else "")
+
+    def _step_in_real_time(self) -> None:
+        """Physics thread: one step per ``dt`` on absolute wall-clock deadlines."""
+        while not self._stop_stepper.is_set():
+            delay = self._wall_start + (self._steps + 1) * self.dt - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            with self.lock:
+                if self.client < 0:
+                    return
+                p.stepSimulation(physicsClientId=self.client)
+                self._steps += 1
 
     def require_open(self, who: str) -> int:
         if self.client < 0:
@@ -117,17 +153,19 @@ class SimWorld:
         return self.client
 
     def advance_to(self, t: float) -> None:
-        """Step physics until ``time >= t`` (whole steps); paces to the wall clock if realtime."""
+        """Return once sim time reaches ``t``: step there now, or (realtime) wait for the
+        physics thread."""
+        if self.config.realtime:
+            while self.time < t - 1e-9:
+                self.require_open("sim clock")
+                time.sleep(min(self.dt, t - self.time))
+            return
         with self.lock:
             client = self.require_open("sim clock")
             n = int(np.ceil((t - self.time) / self.dt - 1e-9))
             for _ in range(max(0, n)):
                 p.stepSimulation(physicsClientId=client)
                 self._steps += 1
-        if self.config.realtime:
-            lag = self._wall_start + self.time - time.monotonic()
-            if lag > 0:
-                time.sleep(lag)
 
     def settle(self, seconds: float) -> None:
         """Advance ``seconds`` of simulated time."""
@@ -148,6 +186,22 @@ class SimWorld:
         if self.scene is None or self.scene.drawer is None:
             raise ConfigError("this sim scene has no drawer")
         return float(p.getJointState(self.scene.drawer, 0, physicsClientId=self.client)[0])
+
+    def place_object(self, spec: ObjectSpec, xy: tuple[float, float], yaw: float = 0.0, settle: float = 0.2) -> int:
+        """Put a named object on the table (task set-up), and let it settle [s]."""
+        with self.lock:
+            if self.scene is None:
+                raise ConfigError("the sim world is not open")
+            body = place_object(self.require_open("place_object"), self.scene, spec, xy, yaw)
+        self.settle(settle)
+        return body
+
+    def set_drawer(self, opening: float) -> None:
+        """Set the drawer's opening [m] directly (task set-up)."""
+        if self.scene is None or self.scene.drawer is None:
+            raise ConfigError("this sim scene has no drawer")
+        with self.lock:
+            p.resetJointState(self.scene.drawer, 0, opening, physicsClientId=self.client)
 
     def add_body(self, **kwargs: Any) -> int:
         """Load a URDF into the world (``p.loadURDF`` keyword arguments)."""
