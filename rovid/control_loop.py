@@ -6,11 +6,12 @@ clock. Each cycle: read the state -> safety checks -> keypoint cost to the curre
 limited) -> check the setpoint -> send the TCP delta.
 
 Ruckig runs in a 6-D space: TCP position [m] and the rotation vector [rad] of the TCP
-orientation relative to the segment's start. Its state is re-seeded from the measured pose
-at every segment start, after every stop, and whenever the measured TCP strays more than
-``resync_distance`` from the setpoint; in between it continues from its own last output,
-because the driver applies each delta to its servo target (seeding from a lagging
-measurement each cycle would make the commanded path creep behind).
+orientation relative to the segment's start. It is re-planned every cycle (targets can move
+on), with its state seeded from the measured pose at every segment start and after every
+stop; in between it continues from its own last output, because the driver applies each
+delta to its servo target (seeding from a lagging measurement each cycle would make the
+commanded path creep behind). The measured TCP is checked against the setpoint every cycle:
+more than ``max_tracking_error`` apart stops the arm.
 """
 
 from __future__ import annotations
@@ -49,13 +50,14 @@ class MotionAborted(RuntimeError):
 class LoopConfig:
     """Rate [Hz]; ``realtime_priority`` asks Linux to run the loop thread SCHED_FIFO (needs root or
     CAP_SYS_NICE; without it the loop runs at normal priority and says so once); ``settle_speed`` [m/s] under which the final waypoint counts as settled;
-    ``segment_timeout`` [s] per waypoint; ``resync_distance`` [m]."""
+    ``segment_timeout`` [s] per waypoint; ``max_tracking_error`` [m] between the measured TCP and the
+    setpoint before the loop stops (a blocked or colliding arm)."""
 
     rate_hz: float = 20.0
     realtime_priority: int | None = 20  # SCHED_FIFO priority of the loop thread; None = leave it
     segment_timeout: float = 20.0
     settle_speed: float = 0.005
-    resync_distance: float = 0.02
+    max_tracking_error: float = 0.02
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 500.0:
@@ -211,9 +213,9 @@ class ControlLoop:
             self.stats.add("path", state.tcp_position.copy())
             error = float(np.linalg.norm(state.tcp_position - setpoint[:3, 3]))
             self.stats.add("tracking_error", error)
-            if error > self.config.resync_distance:
-                log.warning("arm %s: TCP %.1f mm off the setpoint, re-seeding from the measured pose", self.arm.name, error * 1000)
-                self._seed(state.tcp_pose, keep_reference=True)
+            if error > self.config.max_tracking_error:
+                raise SafetyViolation("tracking", f"the TCP is {error * 1000:.1f} mm off the setpoint (limit "
+                                      f"{self.config.max_tracking_error * 1000:.0f} mm): blocked, in contact or overloaded")
             waypoint = waypoints[index]
             cost = keypoint_cost(state.tcp_pose, waypoint, start_pose)
             last = index == len(waypoints) - 1
@@ -246,10 +248,9 @@ class ControlLoop:
         return bool(np.linalg.norm(self._out.new_velocity[:3]) < self.config.settle_speed and self._last_result == Result.Finished)
 
     # -- Ruckig plumbing ---------------------------------------------------------------------
-    def _seed(self, pose: Pose, keep_reference: bool = False) -> None:
-        """Start Ruckig from ``pose`` at rest; rotations are measured from ``_R_ref``."""
-        if not keep_reference:
-            self._R_ref = pose[:3, :3].copy()
+    def _seed(self, pose: Pose) -> None:
+        """Start Ruckig from ``pose`` at rest; rotations are measured from its orientation."""
+        self._R_ref = pose[:3, :3].copy()
         self._inp.current_position = self._to_vector(pose)
         self._inp.current_velocity = [0.0] * 6
         self._inp.current_acceleration = [0.0] * 6

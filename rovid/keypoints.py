@@ -78,6 +78,7 @@ class InkMasks:
     height: int
     masks: dict[str, np.ndarray]
     warnings: tuple[KeypointWarning, ...] = ()
+    rgb: np.ndarray | None = None  # the camera frame itself; None for exact (layer, vector) input
 
 
 @functools.lru_cache(maxsize=8)
@@ -143,7 +144,7 @@ def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
             mask = keep[labels]
         masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     h, w = rgb.shape[:2]
-    return InkMasks(w, h, masks)
+    return InkMasks(w, h, masks, rgb=rgb)
 
 
 def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
@@ -406,6 +407,37 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
         return 1.0
     hist = np.bincount(np.round(vals * 2).astype(int))
     return max(1.0, hist.argmax() / 2.0 - 0.5)
+
+
+INK_OBJECT_RGB_DISTANCE = 55.0  # thin and thick parts further apart than this in RGB are ink and an object
+
+
+def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float) -> np.ndarray:
+    """The component without a same-hue object the ink touches or crosses, split off by colour.
+
+    The thick parts of a component are heads and dots (the ink's own colour) or objects of
+    the ink's hue family (a blue bowl under a blue arrow: darker, duller). When the median
+    colour of the thick parts differs from that of the thin strokes, every pixel goes to the
+    nearer of the two colours and the ink's are kept; otherwise the component is returned
+    as it is (the same object).
+    """
+    rho = max(3.0, 2.0 * hw + 1.5)
+    core = (dt > rho).astype(np.uint8)
+    if cv2.countNonZero(core) < 12:
+        return comp
+    k = int(math.ceil(rho)) + 2
+    near_core = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    thin = (comp > 0) & (near_core == 0) & (dt >= hw)  # stroke centres: the least blended ink
+    if np.count_nonzero(thin) < 12:
+        return comp
+    pix = rgb.astype(np.float32)
+    ink = np.median(pix[thin], axis=0)
+    obj = np.median(pix[core > 0], axis=0)
+    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE:
+        return comp
+    closer = np.sum((pix - ink) ** 2, axis=2) < np.sum((pix - obj) ** 2, axis=2)
+    kept = (comp & closer).astype(np.uint8)
+    return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
 
 
 def remove_objects(comp: np.ndarray, dt: np.ndarray, hw: float) -> np.ndarray:
@@ -731,14 +763,25 @@ class _Loop:
     ring: bool
 
 
-def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig) -> _Parts:
-    """Arrows, circles and leftovers of one ink component (crop with a zero border, offset = crop origin)."""
+def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig,
+                    rgb: np.ndarray | None = None) -> _Parts:
+    """Arrows, circles and leftovers of one ink component (crop with a zero border, offset = crop origin).
+
+    rgb is the camera frame under the crop (same shape), for raster input only: objects of
+    the ink's hue merged with the strokes are then split off by colour. Exact input (a layer
+    or vector strokes) holds nothing but ink.
+    """
     dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
     hw = stroke_half_width(comp, dt)
     parts = _Parts()
+    if rgb is not None:
+        split = separate_objects_by_colour(comp, rgb, dt, hw)
+        if split is not comp:
+            comp = split
+            dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+            hw = stroke_half_width(comp, dt)
     if 2 * hw > config.max_stroke_width_px:
         return parts  # an object of the ink's hue, not a drawn stroke
-    comp = remove_objects(comp, dt, hw)
     g = build_graph(comp, hw)
     prune(g)
     loops = _find_loops(g, config)
@@ -746,6 +789,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
     _absorb_overshoots(g, loops, used)
     on_loops = set().union(*(lp.nodes for lp in loops)) if loops else set()
     heads = _find_heads(g, comp, used, on_loops)
+    heads += _corner_heads(g, comp, used, heads)
     for head in heads:
         used.add(head.edge)
     for lp in loops:
@@ -832,8 +876,8 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             head = _blob_head(g, comp, n, inc[0])
             if head is not None:
                 heads.append(head)
-        elif len(inc) == 3 and node.kind == "junction":
-            head = _v_head(g, comp, n, inc)
+        elif len(inc) >= 3 and node.kind == "junction":
+            head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc))
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 2 and node.kind == "blob":
@@ -841,6 +885,66 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             if head is not None:
                 heads.append(head)
     return heads
+
+
+def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
+    """A wide pen's V often thins into a junction a little behind the apex plus a stub to the
+    apex itself: drop such short free stubs, shortest first, down to three edges."""
+    inc = sorted(inc, key=lambda i: g.edges[i].length)
+    stub = 3.0 * g.half_width + 4.0
+    while len(inc) > 3 and g.edges[inc[0]].length <= stub and g.nodes[g.other(inc[0], n)].kind == "end":
+        inc = inc[1:]
+    return inc
+
+
+def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]) -> list[_Head]:
+    """Open V's whose one barb merged with the shaft (wide pens, narrow V's).
+
+    What is left is one barb meeting the shaft at a sharp corner near a free end: the stroke
+    runs out along the shaft, turns back by more than 115 degrees at the apex and runs a
+    barb's length to its end. The edge is split at the apex; the apex becomes a head whose
+    tip is the ink farthest ahead of the corner, less the pen's half-width.
+    """
+    hw = g.half_width
+    size = max(14.0, 8.4 * hw)  # the synthesiser's and a hand's typical head length for this pen
+    span = max(5.0, 3.0 * hw)
+    taken = {h.edge for h in heads} | used
+    out = []
+    for i in range(len(g.edges)):
+        e = g.edges[i]
+        if i in taken or e.a == e.b:
+            continue
+        for end in (e.a, e.b):
+            if g.nodes[end].kind != "end":
+                continue
+            pts = e.from_node(end)
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+            ks = np.flatnonzero((s >= max(0.25 * size, span)) & (s <= 1.6 * size) & (s <= s[-1] / 2.2))
+            if len(ks) == 0:
+                continue
+            ka = np.searchsorted(s, s[ks] - span)
+            kb = np.minimum(np.searchsorted(s, s[ks] + span), len(pts) - 1)
+            back = pts[ka] - pts[ks]
+            ahead = pts[kb] - pts[ks]
+            back /= np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-9)
+            ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
+            cos_spread = np.sum(back * ahead, axis=1)  # barb and shaft both leave the apex backwards
+            j = int(np.argmax(cos_spread))
+            if cos_spread[j] < math.cos(math.radians(65.0)):
+                continue
+            k = int(ks[j])
+            forward = -_unit(back[j] + ahead[j])
+            apex = pts[k]
+            reach = march_to_edge(comp, apex, forward, 6 * hw + 6)
+            other = g.other(i, end)
+            g.nodes.append(Node("junction", apex.copy()))
+            apex_node = len(g.nodes) - 1
+            g.edges[i] = Edge(end, apex_node, pts[:k + 1])  # the barb
+            g.edges.append(Edge(apex_node, other, pts[k:]))  # the shaft
+            used.add(i)
+            out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
+            break
+    return out
 
 
 def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
@@ -1036,7 +1140,8 @@ def ink_components(mask: np.ndarray, min_area: int, border: int = 3):
         yield x, y, w, h, cv2.copyMakeBorder(comp, border, border, border, border, cv2.BORDER_CONSTANT, value=0)
 
 
-def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig) -> tuple[list[Symbol], list[KeypointWarning]]:
+def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
+                  rgb: np.ndarray | None = None) -> tuple[list[Symbol], list[KeypointWarning]]:
     arrows: list[tuple[Arrow, np.ndarray]] = []
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
@@ -1046,7 +1151,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig)
         if max(w, h) <= config.digit_max_size_px:
             small.append((region, comp))
             continue
-        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config)
+        crop = None if rgb is None else cv2.copyMakeBorder(rgb[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
+        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop)
         arrows += parts.arrows
         circles += parts.circles
         warnings += parts.warnings
@@ -1117,7 +1223,7 @@ def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointCo
     steps = []
     warnings = list(ink.warnings)
     for entry in sorted(config.palette.entries, key=lambda e: e.step):
-        symbols, warns = _parse_colour(ink.masks[entry.name], entry, config)
+        symbols, warns = _parse_colour(ink.masks[entry.name], entry, config, ink.rgb)
         warnings += warns
         if symbols:
             steps.append(Step(entry.step, entry.name, tuple(symbols)))

@@ -38,10 +38,14 @@ OBSERVE_XYZ = {"xarm6": (0.16, -0.3, 0.42), "ur5": (0.16, -0.3, 0.42)}  # m, TCP
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Which camera sketches are drawn on, keypoint / skill / safety / loop settings, and the
-    TCP position [m, base frame] each arm model waits at while the camera looks."""
+    """Which camera sketches are drawn on; ``refresh_between_steps`` looks again before every
+    step after the first (the first step may have moved things: an opened drawer, a moved
+    object) and lifts the remaining keypoints onto what is there now; keypoint / skill / safety
+    / loop settings; the TCP position [m, base frame] each arm model waits at while the
+    camera looks."""
 
     camera: str = "top"
+    refresh_between_steps: bool = True
     keypoints: KeypointConfig = KeypointConfig()
     skills: SkillConfig = SkillConfig()
     limits: SafetyLimits = SafetyLimits()
@@ -240,6 +244,10 @@ class Pipeline:
             if self._cancel.is_set():
                 raise MotionAborted("cancelled", "cancel")
             emit(JobEvent(job_id, "executing", k, n, (k - 1) / n, timings=dict(result.timings)))
+            if k > 1 and self.config.refresh_between_steps and result.instruction is not None and result.view is not None:
+                self.observe()
+                result.view = self.capture(result.view.camera)
+                result.targets = self._targets(result.instruction, result.view)
             loop = self.loop(arm)
             values = _values(result.targets[arm])
             try:

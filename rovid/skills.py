@@ -77,6 +77,7 @@ class SkillConfig:
     final_epsilon: float = 0.003
     rotation_epsilon: float = np.radians(1.5)
     grip_force: float = 40.0
+    surface_window: int = 2
     hook_offset: float = 0.03
     hook_depth: float = 0.025
     max_opening: float = 0.085
@@ -117,7 +118,7 @@ class Skill:
 
 def _travel(state: CompileState, xyz: NDArray[np.float64], rotation: NDArray[np.float64] | None, label: str) -> None:
     """Up to travel height, across, and down to ``xyz`` (the move between steps)."""
-    h = max(state.config.travel_height, state.pose[2, 3], xyz[2])
+    h = max(state.config.travel_height, xyz[2])
     up = state.at(np.array([*state.pose[:2, 3], h]))
     over = state.at(np.array([*xyz[:2], h]), rotation)
     state.go([up, over, make_pose(over[:3, :3], xyz)], label=label)
@@ -171,13 +172,17 @@ def lift(state: CompileState, height: float) -> None:
 
 
 def follow(state: CompileState, path: Sequence[Keypoint3D]) -> None:
-    """Carry along ``path``: each point at the surface under it plus the clearance (and the
-    held object's height)."""
+    """Carry along ``path``: each point at the surface under it (the highest within
+    ``surface_window`` samples either side) plus the clearance and the held object's height."""
     if not path:
         raise SkillError("follow([]): the path is empty")
+    surface = np.array([kp.point[2] for kp in path])
+    w = state.config.surface_window
+    # the highest surface within +-w samples, so the load clears an edge between two samples
+    envelope = np.array([surface[max(0, i - w):i + w + 1].max() for i in range(len(surface))])
     poses = []
-    for kp in path:
-        z = _hold_height(state, kp.point[2]) + state.config.clearance
+    for kp, top in zip(path, envelope):
+        z = _hold_height(state, top) + state.config.clearance
         poses.append(state.at(np.array([kp.point[0], kp.point[1], max(z, state.config.clearance)])))
     state.go(poses, label="follow", final_epsilon=state.config.path_epsilon)
 

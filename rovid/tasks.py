@@ -185,13 +185,13 @@ def _curve_setup(env: TaskEnv) -> None:
     y0 = float(env.rng.choice([-1, 1])) * 0.17
     a, goal = np.array([0.42, y0]), np.array([0.42, -y0])
     env.place(box("red_cube", RED), a)
-    for k, dx in enumerate((-0.07, 0.07)):
+    for k, dx in enumerate((-0.1, 0.1)):
         env.place(ObjectSpec(f"obstacle_{k}", "cylinder", (0.022, 0.1), (*WHITE, 1), 0.3), np.array([0.42 + dx, 0.0]), 0.0)
     env.notes.update(goal=goal, obstacles={f"obstacle_{k}": env.pose(f"obstacle_{k}")[:3, 3].copy() for k in range(2)})
 
 
 def _curve_sketch(env: TaskEnv) -> list[list[SymbolSpec]]:
-    bend = 0.28 if env.notes["goal"][1] > 0 else -0.28  # bow the shaft towards the robot, between the obstacles' gap... around them
+    bend = float(env.rng.uniform(0.05, 0.09) * env.rng.choice([-1, 1]))  # a curve that still threads the gap
     return [[ArrowSpec(env.px(env.top("red_cube")), env.px(env.notes["goal"]), bend=bend)]]
 
 
@@ -223,9 +223,9 @@ def _rotate_check(env: TaskEnv) -> Outcome:
 ROTATE = SimTask(
     "rotate_object", "Rotate the blue bar about its centre by the angle the curved arrow shows.",
     _rotate_setup,
-    # sketch_synth's rotation_deg is clockwise on screen; the top view is mirrored (image x = -world y), so a
-    # counter-clockwise turn seen from above is clockwise on screen.
-    lambda env: [[CircleSpec(env.px(env.top("blue_bar")), radius=34.0, rotation_deg=float(np.degrees(env.notes["angle"])))]],
+    # sketch_synth's rotation_deg is clockwise on screen; the top view maps (world x, y) to (image down,
+    # right), so a counter-clockwise turn seen from above is counter-clockwise on screen too.
+    lambda env: [[CircleSpec(env.px(env.top("blue_bar")), radius=34.0, rotation_deg=-float(np.degrees(env.notes["angle"])))]],
     _rotate_check,
 )
 
@@ -260,7 +260,7 @@ def _close_setup(env: TaskEnv) -> None:
 CLOSE_DRAWER = SimTask(
     "close_drawer", "Push the open drawer shut along the arrow drawn from its handle into the cabinet.",
     _close_setup,
-    lambda env: [[ArrowSpec(env.px(_drawer_handle(env)), env.px(_drawer_handle(env)[:2] + [env.world.drawer_opening() + 0.05, 0]))]],
+    lambda env: [[ArrowSpec(env.px(_drawer_handle(env)), env.px(_drawer_handle(env)[:2] + [env.world.drawer_opening(), 0]))]],
     lambda env: Outcome(env.world.drawer_opening() <= 0.02, env.world.drawer_opening() * 1000,
                         f"drawer open {env.world.drawer_opening() * 1000:.0f} mm"),
     drawer=True,
@@ -302,9 +302,25 @@ def _three_setup(env: TaskEnv) -> None:
     for name, rgba in (("red_cube", RED), ("yellow_cube", YELLOW), ("purple_cube", PURPLE)):
         taken.append(_spot(env, x=(0.3, 0.55), away=taken, gap=0.1))
         env.place(box(name, rgba), taken[-1])
-    for _ in range(3):
-        goals.append(_spot(env, x=(0.3, 0.55), away=taken + goals, gap=0.1))
+    for _ in range(200):  # people draw the three arrows without crossing them
+        goals = []
+        for _ in range(3):
+            goals.append(_spot(env, x=(0.3, 0.55), away=taken + goals, gap=0.1))
+        if not any(_cross(taken[i], goals[i], taken[j], goals[j]) for i in range(3) for j in range(i + 1, 3)):
+            break
     env.notes["goals"] = goals
+
+
+def _cross(a: Vec, b: Vec, c: Vec, d: Vec, margin: float = 0.03) -> bool:
+    """Whether segments ab and cd pass within ``margin`` [m] of each other."""
+    def dist(p: Vec, q0: Vec, q1: Vec) -> float:
+        t = np.clip((p - q0) @ (q1 - q0) / max((q1 - q0) @ (q1 - q0), 1e-12), 0, 1)
+        return float(np.linalg.norm(q0 + t * (q1 - q0) - p))
+    def orient(p: Vec, q: Vec, r: Vec) -> float:
+        return float(np.sign((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])))
+    if orient(a, b, c) != orient(a, b, d) and orient(c, d, a) != orient(c, d, b):
+        return True
+    return min(dist(a, c, d), dist(b, c, d), dist(c, a, b), dist(d, a, b)) < margin
 
 
 THREE_STEPS = SimTask(

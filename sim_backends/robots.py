@@ -86,13 +86,13 @@ def _urdf_path(model: RobotModel) -> Path:
 
 
 def _gripper_xml(flange: str) -> str:
-    """Palm + two prismatic fingers on ``flange``; fingertips at TCP_OFFSET + 0.015 m."""
+    """Palm + two prismatic fingers on ``flange``; the 0.07 m pads end 0.015 m beyond the TCP."""
     finger = """
   <link name="{side}_finger">
     <inertial><mass value="0.05"/><inertia ixx="2e-5" iyy="2e-5" izz="2e-5" ixy="0" ixz="0" iyz="0"/></inertial>
-    <visual><origin xyz="0 {y} -0.03"/><geometry><box size="0.02 0.012 0.07"/></geometry>
+    <visual><origin xyz="0 {y} -0.005"/><geometry><box size="0.02 0.012 0.07"/></geometry>
       <material name="finger"><color rgba="0.2 0.2 0.22 1"/></material></visual>
-    <collision><origin xyz="0 {y} -0.03"/><geometry><box size="0.02 0.012 0.07"/></geometry></collision>
+    <collision><origin xyz="0 {y} -0.005"/><geometry><box size="0.02 0.012 0.07"/></geometry></collision>
   </link>
   <joint name="{side}_finger_joint" type="prismatic">
     <parent link="gripper_palm"/><child link="{side}_finger"/>

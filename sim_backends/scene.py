@@ -16,6 +16,7 @@ TABLE_CENTRE_X = 0.35  # m
 TABLE_THICKNESS = 0.04
 FLOOR_Z = -0.75  # m
 OBJECT_FRICTION = 1.0
+DRAWER_XY = (0.62, 0.38)  # m, the cabinet's centre
 
 
 @dataclass(frozen=True)
@@ -52,21 +53,22 @@ class Scene:
 
 
 def build_tabletop(client: int, seed: int, *, n_objects: int = 4, n_distractors: int = 2, drawer: bool = True) -> Scene:
-    """Build the scene into ``client``. Objects land in the reachable band x 0.25..0.6 m,
-    |y| <= 0.28 m, at least 9 cm apart; the drawer cabinet stands at x 0.62, y 0.35."""
+    """Build the scene into ``client``. Objects land in the reachable band x 0.27..0.58 m,
+    |y| <= 0.28 m, at least 9 cm apart and clear of the drawer cabinet at ``DRAWER_XY``."""
     rng = np.random.default_rng(seed)
     scene = Scene(table=_table(client), floor=_floor(client))
     taken: list[np.ndarray] = []
+    keep_out = None
     if drawer:
-        scene.drawer = _drawer(client, position=(0.62, 0.38))
-        taken.append(np.array([0.62, 0.38]))
+        scene.drawer = _drawer(client, position=DRAWER_XY)
+        keep_out = (np.array(DRAWER_XY) - [0.11, 0.1], np.array(DRAWER_XY) + [0.11, 0.1])
     chosen = rng.choice(len(OBJECTS), size=min(n_objects, len(OBJECTS)), replace=False)
     specs = [OBJECTS[i] for i in sorted(chosen)]
     for k in range(n_distractors):
         size = tuple(rng.uniform(0.012, 0.02, size=3))
         specs.append(ObjectSpec(f"distractor_{k}", "box", size, DISTRACTOR_COLOURS[k % len(DISTRACTOR_COLOURS)], 0.05))
     for spec in specs:
-        xy = _free_spot(rng, taken)
+        xy = _free_spot(rng, taken, keep_out)
         taken.append(xy)
         scene.objects[spec.name] = _primitive(client, spec, xy, yaw=float(rng.uniform(-np.pi, np.pi)))
     return scene
@@ -80,10 +82,13 @@ def place_object(client: int, scene: Scene, spec: ObjectSpec, xy: tuple[float, f
     return scene.objects[spec.name]
 
 
-def _free_spot(rng: np.random.Generator, taken: list[np.ndarray], min_gap: float = 0.09) -> np.ndarray:
+def _free_spot(rng: np.random.Generator, taken: list[np.ndarray], keep_out: tuple[np.ndarray, np.ndarray] | None,
+               min_gap: float = 0.09) -> np.ndarray:
+    """A spot ``min_gap`` [m] from the others and from the ``keep_out`` box (the cabinet)."""
     for _ in range(1000):
         xy = np.array([rng.uniform(0.27, 0.58), rng.uniform(-0.28, 0.28)])
-        if all(np.linalg.norm(xy - t) >= min_gap for t in taken):
+        clear_of_box = keep_out is None or np.linalg.norm(xy - np.clip(xy, *keep_out)) >= min_gap / 2 + 0.02
+        if clear_of_box and all(np.linalg.norm(xy - t) >= min_gap for t in taken):
             return xy
     raise RuntimeError("scene: no free spot left on the table; use fewer objects")
 
