@@ -16,9 +16,12 @@ from drivers.registry import BackendRegistry
 
 ARM_TYPES: BackendRegistry[Arm] = BackendRegistry("arm")
 ARM_TYPES.register("sim", "sim_backends.sim_arm:SimArm")
+ARM_TYPES.register("xarm6", "drivers.xarm6:XArm6")
+ARM_TYPES.register("ur5", "drivers.ur5:UR5")
 
 CAMERA_TYPES: BackendRegistry[Camera] = BackendRegistry("camera")
 CAMERA_TYPES.register("sim", "sim_backends.sim_camera:SimCamera")
+CAMERA_TYPES.register("realsense", "drivers.realsense:RealSenseCamera")
 
 SIM_TYPES = {"sim"}
 

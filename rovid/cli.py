@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 from drivers.errors import DriverError
 
@@ -44,6 +45,37 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from rovid.console import print_json, stdout_to_stderr
+    from rovid.demo import print_demo, run_demo
+    from rovid.sketch_synth import Style
+
+    if args.backend != "sim":
+        raise DriverError("rovid demo draws its own sketch on a sim scene: use --backend sim (real cells take jobs from tablets)")
+    with stdout_to_stderr():
+        info = run_demo(args.task, Path(args.out), args.seed, Style(args.style))
+    if args.json:
+        print_json({k: info[k] for k in ("task", "success", "steps", "plan", "timings_ms", "report_dir")})
+    else:
+        print_demo(info)
+    return 0 if info["success"] else 1
+
+
+def cmd_bench_tasks(args: argparse.Namespace) -> int:
+    from rovid.console import print_json, stdout_to_stderr
+    from rovid.demo import print_task_bench, run_task_bench
+    from rovid.sketch_synth import Style
+
+    styles = [Style.GEOMETRIC, Style.LOOSE] if args.style == "both" else [Style(args.style)]
+    with stdout_to_stderr():
+        report = run_task_bench(args.trials, styles, args.task or None)
+    if args.json:
+        print_json(report)
+    else:
+        print_task_bench(report)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rovid", description="rovid: command a robot arm by drawing on its camera image.")
     parser.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
@@ -63,6 +95,24 @@ def build_parser() -> argparse.ArgumentParser:
     control.add_argument("--idle", action="store_true", help="leave the other core idle")
     control.add_argument("--json", action="store_true")
     control.set_defaults(func=cmd_bench_control)
+
+    from rovid.tasks import TASKS
+
+    demo = sub.add_parser("demo", help="build a sim scene, draw a sketch, run the whole pipeline, write a report")
+    demo.add_argument("--backend", choices=("sim", "real"), default="sim")
+    demo.add_argument("--task", choices=sorted(TASKS), default="move_to_spot")
+    demo.add_argument("--out", default="rovid-demo", help="report folder (default ./rovid-demo)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--style", choices=("geometric", "loose"), default="geometric")
+    demo.add_argument("--json", action="store_true")
+    demo.set_defaults(func=cmd_demo)
+
+    tasks = benches.add_parser("tasks", help="the sim task suite: success rates, path and final errors")
+    tasks.add_argument("--trials", type=int, default=20, help="seeds per task and style")
+    tasks.add_argument("--style", choices=("geometric", "loose", "both"), default="both")
+    tasks.add_argument("--task", action="append", choices=sorted(TASKS), help="only this task (repeatable)")
+    tasks.add_argument("--json", action="store_true")
+    tasks.set_defaults(func=cmd_bench_tasks)
 
     from rovid.keypoints_cli import add_bench_keypoints_parser, add_keypoints_parser, run_bench_keypoints, run_keypoints
 

@@ -79,6 +79,7 @@ class InkMasks:
     masks: dict[str, np.ndarray]
     warnings: tuple[KeypointWarning, ...] = ()
     rgb: np.ndarray | None = None  # the camera frame itself; None for exact (layer, vector) input
+    strokes: dict[str, list[StrokePath]] | None = None  # vector input: the strokes per colour
 
 
 @functools.lru_cache(maxsize=8)
@@ -144,7 +145,44 @@ def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
             mask = keep[labels]
         masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     h, w = rgb.shape[:2]
-    return InkMasks(w, h, masks, rgb=rgb)
+    return InkMasks(w, h, masks, _unknown_strokes_in_frame(rgb, hue, sat, val, palette), rgb=rgb)
+
+
+# A camera frame is full of saturated colour (wood, cans, labels), so only what looks drawn
+# counts as ink of an unknown colour: vivid (UNKNOWN_SATURATION, UNKNOWN_VALUE), of a hue
+# UNKNOWN_HUE_MARGIN_DEG beyond every palette family, pen-wide, long, and of even width.
+UNKNOWN_SATURATION = 0.8
+UNKNOWN_VALUE = 0.85
+UNKNOWN_HUE_MARGIN_DEG = 15.0
+UNKNOWN_MIN_LENGTH_PX = 60.0
+
+
+def _unknown_strokes_in_frame(rgb: np.ndarray, hue: np.ndarray, sat: np.ndarray, val: np.ndarray,
+                              palette: Palette) -> tuple[KeypointWarning, ...]:
+    """Warnings for stroke-like marks in a vivid colour outside the palette, with their boxes."""
+    vivid = cv2.LUT(sat, _level_lut(UNKNOWN_SATURATION)) & cv2.LUT(val, _level_lut(UNKNOWN_VALUE))
+    known = np.zeros(256, np.uint8)
+    for lut in _hue_luts(palette, UNKNOWN_HUE_MARGIN_DEG).values():
+        known |= lut
+    mask = vivid & cv2.LUT(hue, 1 - known)
+    out = []
+    for x, y, w, h, comp in ink_components(mask, 60):
+        if max(w, h) < 40:
+            continue
+        dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+        hw = stroke_half_width(comp, dt)
+        area = cv2.countNonZero(comp)
+        length = area / (2.0 * hw + 1.0)
+        thick = np.count_nonzero(dt > 2.0 * hw + 1.5) / area
+        if 2 * hw > 14.0 or length < UNKNOWN_MIN_LENGTH_PX or thick > 0.15 or length < 1.5 * max(w, h) * 0.5:
+            continue
+        ink = comp[3:-3, 3:-3] > 0
+        colour = np.median(rgb[y:y + h, x:x + w][ink], axis=0).astype(int).tolist()
+        out.append(KeypointWarning(
+            "unknown_colour", f"strokes of colour {colour} look drawn but are in no palette hue family "
+            f"({', '.join(e.name for e in palette.entries)}); ignored (add the colour to the palette if it is a step)",
+            Region(x, y, x + w, y + h)))
+    return tuple(out)
 
 
 def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
@@ -179,7 +217,7 @@ def masks_from_strokes(doc: dict[str, Any], palette: Palette) -> InkMasks:
             continue
         by_name[entry.name].append(s)
     masks = {n: (render_layer(ss, width, height)[..., 3] >= 128).astype(np.uint8) for n, ss in by_name.items()}
-    return InkMasks(width, height, masks, tuple(warnings))
+    return InkMasks(width, height, masks, tuple(warnings), strokes=by_name)
 
 
 def _parse_stroke_doc(doc: dict[str, Any]) -> tuple[int, int, list[StrokePath]]:
@@ -784,6 +822,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # an object of the ink's hue, not a drawn stroke
     g = build_graph(comp, hw)
     prune(g)
+    _drop_apex_stubs(g)
     loops = _find_loops(g, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
     _absorb_overshoots(g, loops, used)
@@ -897,6 +936,34 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
     return inc
 
 
+CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a corner head
+
+
+def _drop_apex_stubs(g: Graph) -> None:
+    """At a junction of a free barb, a shaft and a short free stub, the stub is the apex of a
+    V whose other barb merged with the shaft: drop it and join barb and shaft, so that the
+    corner head finder sees one stroke turning back at the apex."""
+    stub = 3.0 * g.half_width + 4.0
+    drop = set()
+    for n, node in enumerate(g.nodes):
+        if node.kind != "junction":
+            continue
+        inc = g.incident(n)
+        if len(inc) != 3 or len(set(inc)) != 3:
+            continue
+        inc = sorted(inc, key=lambda i: g.edges[i].length)
+        if g.edges[inc[0]].length > stub or g.nodes[g.other(inc[0], n)].kind != "end":
+            continue
+        if g.nodes[g.other(inc[1], n)].kind != "end" and g.nodes[g.other(inc[2], n)].kind != "end":
+            continue
+        d1, d2 = (_direction_at(g.edges[i].from_node(n), g.half_width, max(6.0, 3 * g.half_width)) for i in inc[1:])
+        if float(np.dot(d1, d2)) >= math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
+            drop.add(inc[0])
+    if drop:
+        g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
+        _merge_pass_through(g)
+
+
 def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]) -> list[_Head]:
     """Open V's whose one barb merged with the shaft (wide pens, narrow V's).
 
@@ -919,18 +986,23 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
                 continue
             pts = e.from_node(end)
             s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-            ks = np.flatnonzero((s >= max(0.25 * size, span)) & (s <= 1.6 * size) & (s <= s[-1] / 2.2))
+            skip = 1.5 * hw  # a thick corner's skeleton is rounded: measure the arms beyond it
+            ks = np.flatnonzero((s >= max(0.25 * size, skip + span)) & (s <= 1.6 * size)
+                                & (s <= s[-1] - max(2.0 * hw, 4.0)))
             if len(ks) == 0:
                 continue
-            ka = np.searchsorted(s, s[ks] - span)
-            kb = np.minimum(np.searchsorted(s, s[ks] + span), len(pts) - 1)
-            back = pts[ka] - pts[ks]
-            ahead = pts[kb] - pts[ks]
+            last = len(pts) - 1
+            ka0, ka1 = np.searchsorted(s, s[ks] - skip), np.searchsorted(s, s[ks] - skip - span)
+            kb0 = np.minimum(np.searchsorted(s, s[ks] + skip), last)
+            kb1 = np.minimum(np.searchsorted(s, s[ks] + skip + span), last)
+            kb0 = np.where(kb1 > kb0, kb0, ks)
+            back = pts[ka1] - pts[ka0]
+            ahead = pts[kb1] - pts[kb0]
             back /= np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-9)
             ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
             cos_spread = np.sum(back * ahead, axis=1)  # barb and shaft both leave the apex backwards
             j = int(np.argmax(cos_spread))
-            if cos_spread[j] < math.cos(math.radians(65.0)):
+            if cos_spread[j] < math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
                 continue
             k = int(ks[j])
             forward = -_unit(back[j] + ahead[j])
@@ -1213,6 +1285,146 @@ def _with_arm(s: Symbol, arm: int) -> Symbol:
     return Circle(s.center, s.radius, arm, s.confidence, s.rotation)
 
 
+# ---------------------------------------------------------------- vector strokes, directly
+
+
+@dataclass
+class _StrokeRole:
+    """What one tablet stroke is: kind is shaft, v_head, tri_head, ring, dot, circle or digit."""
+
+    kind: str
+    stroke: StrokePath
+    point: np.ndarray | None = None  # head tip, ring/dot/circle centre
+    fit: EllipseFit | None = None
+
+
+def _stroke_role(s: StrokePath, config: KeypointConfig) -> _StrokeRole:
+    pts = s.points
+    width = float(np.mean(s.widths))
+    if s.filled:
+        return _StrokeRole("tri_head", s)
+    arc = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
+    if arc <= max(2.0, 0.6 * width):
+        return _StrokeRole("dot", s, pts.mean(axis=0))
+    if len(pts) >= 8 and _could_be_loop(pts, arc):
+        fit = fit_ellipse(pts)
+        if (fit is not None and fit.coverage_deg >= config.min_circle_coverage_deg and fit.residual <= 0.13
+                and arc <= 1.35 * 2 * math.pi * fit.radius):
+            ring = fit.radius < max(13.0, 2.3 * width)
+            return _StrokeRole("ring" if ring else "circle", s, fit.center, fit)
+    span = np.ptp(pts, axis=0)
+    if max(span) + width <= config.digit_max_size_px and arc < 3.5 * config.digit_max_size_px:
+        v = _v_stroke_tip(pts, width)
+        return _StrokeRole("v_head", s, v) if v is not None else _StrokeRole("digit", s)
+    v = _v_stroke_tip(pts, width)
+    if v is not None and arc <= 2 * (max(14.0, 4.2 * width) * 1.25) * 1.2:
+        return _StrokeRole("v_head", s, v)
+    return _StrokeRole("shaft", s)
+
+
+def _v_stroke_tip(pts: np.ndarray, width: float) -> np.ndarray | None:
+    """The apex of a barb-apex-barb stroke (an open V), or None: the point farthest from the
+    chord, where the two arms, of similar length, meet at 25..150 degrees."""
+    if len(pts) < 3:
+        return None
+    a, b = pts[0], pts[-1]
+    chord = _unit(b - a)
+    rel = pts - a
+    k = int(np.argmax(np.abs(rel[:, 0] * chord[1] - rel[:, 1] * chord[0])))
+    if k in (0, len(pts) - 1):
+        return None
+    l1, l2 = np.linalg.norm(pts[k] - a), np.linalg.norm(pts[k] - b)
+    if min(l1, l2) < max(3.0, width) or max(l1, l2) > 2.5 * min(l1, l2):
+        return None
+    spread = math.degrees(math.acos(np.clip(np.dot(_unit(a - pts[k]), _unit(b - pts[k])), -1, 1)))
+    return pts[k].copy() if 25.0 <= spread <= 150.0 else None
+
+
+def parse_strokes(strokes: list[StrokePath], config: KeypointConfig) -> tuple[list[Symbol], list[KeypointWarning]] | None:
+    """Symbols of one colour straight from tablet strokes: the recorded points are the exact
+    centrelines, so tips, tail markers and shaft waypoints are read off them, not off pixels.
+
+    Each stroke is a shaft, an open V or a filled triangle (heads), a ring or dot (tail
+    markers), a circle or a digit. Returns None when the strokes are not that clean (a shaft
+    with no head or a head at both ends, an unclaimed head, shafts that cross): the caller
+    then parses the rasterised strokes, which copes with any way of drawing and reports the
+    problem with its region.
+    """
+    roles = [_stroke_role(s, config) for s in strokes]
+    heads = [r for r in roles if r.kind in ("v_head", "tri_head")]
+    shafts = [r for r in roles if r.kind == "shaft"]
+    claimed: set[int] = set()
+    arrows: list[tuple[Arrow, np.ndarray]] = []
+    for sh in shafts:
+        pts = sh.stroke.points
+        width = float(np.mean(sh.stroke.widths))
+        ends = []
+        for end_i, end in ((0, pts[0]), (len(pts) - 1, pts[-1])):
+            for h_i, h in enumerate(heads):
+                if h_i in claimed:
+                    continue
+                if h.kind == "v_head" and np.linalg.norm(h.point - end) <= max(3.0, width):
+                    ends.append((end_i, h_i, h.point))
+                elif h.kind == "tri_head":
+                    tri = h.stroke.points.astype(np.float32)
+                    if cv2.pointPolygonTest(tri, (float(end[0]), float(end[1])), True) >= -max(2.0, width):
+                        tip = tri[int(np.argmax(np.linalg.norm(tri - pts[len(pts) - 1 - end_i], axis=1)))]
+                        ends.append((end_i, h_i, tip.astype(np.float64)))
+        if len(ends) != 1:
+            return None
+        end_i, h_i, tip = ends[0]
+        claimed.add(h_i)
+        shaft = pts if end_i == len(pts) - 1 else pts[::-1]
+        tail = _stroke_tail(shaft[0], roles, width)
+        path = np.concatenate([[tail], shaft, [tip]])
+        path = path[np.r_[True, np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-6]]
+        waypoints = tuple((float(x), float(y)) for x, y in resample_polyline(path, config.waypoint_spacing_px)[1:-1])
+        arrows.append((Arrow((float(tail[0]), float(tail[1])), waypoints, (float(tip[0]), float(tip[1]))), path))
+    if len(claimed) != len(heads) or _any_crossing([p for _, p in arrows]):
+        return None
+    circles = [Circle((float(r.point[0]), float(r.point[1])), r.fit.radius, confidence=_circle_confidence(r.fit))
+               for r in roles if r.kind == "circle"]
+    symbols = _attach_rotations(arrows, circles)
+    small = [(_points_region(r.stroke.points, float(np.max(r.stroke.widths)), 1 << 30, 1 << 30), None)
+             for r in roles if r.kind == "digit"]
+    arm = _arm_digit(small, symbols)
+    if arm is not None:
+        symbols = [_with_arm(sym, arm) for sym in symbols]
+    return symbols, []
+
+
+def _stroke_tail(start: np.ndarray, roles: list[_StrokeRole], width: float) -> np.ndarray:
+    """Where the arrow starts: the centre of a ring or dot the shaft leaves, else its first point
+    (on a circle's rim, that is the rim point)."""
+    for r in roles:
+        if r.kind == "ring" and abs(np.linalg.norm(start - r.point) - r.fit.radius) <= width + 2.0:
+            return r.point.copy()
+        if r.kind == "dot" and np.linalg.norm(start - r.point) <= float(np.max(r.stroke.widths)) / 2 + width:
+            return r.point.copy()
+    return start.copy()
+
+
+def _any_crossing(paths: list[np.ndarray]) -> bool:
+    """Whether two polylines intersect (shafts of one colour drawn across each other)."""
+    for i in range(len(paths)):
+        for j in range(i + 1, len(paths)):
+            a, b = paths[i], paths[j]
+            lo = np.maximum(a.min(axis=0), b.min(axis=0))
+            hi = np.minimum(a.max(axis=0), b.max(axis=0))
+            if np.any(lo > hi):
+                continue
+            p, r = a[:-1, None, :], (a[1:] - a[:-1])[:, None, :]
+            q, s = b[None, :-1, :], (b[1:] - b[:-1])[None, :, :]
+            den = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+            qp = q - p
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (qp[..., 0] * s[..., 1] - qp[..., 1] * s[..., 0]) / den
+                u = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / den
+            if np.any((np.abs(den) > 1e-12) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)):
+                return True
+    return False
+
+
 def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointConfig = KeypointConfig()) -> Instruction:
     """Parse a sketch (any input form, see load_masks) into an Instruction, steps in palette order.
 
@@ -1223,7 +1435,8 @@ def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointCo
     steps = []
     warnings = list(ink.warnings)
     for entry in sorted(config.palette.entries, key=lambda e: e.step):
-        symbols, warns = _parse_colour(ink.masks[entry.name], entry, config, ink.rgb)
+        direct = None if ink.strokes is None else parse_strokes(ink.strokes[entry.name], config)
+        symbols, warns = direct if direct is not None else _parse_colour(ink.masks[entry.name], entry, config, ink.rgb)
         warnings += warns
         if symbols:
             steps.append(Step(entry.step, entry.name, tuple(symbols)))

@@ -25,7 +25,7 @@ from rovid.grasp import DepthGraspPlanner, GraspPlanner
 from rovid.instruction import Instruction, KeypointError
 from rovid.keypoints import KeypointConfig, extract
 from rovid.motion import Segment, Waypoint
-from rovid.planner import Plan, Planner, SymbolicPlanner
+from rovid.planner import Plan, PlanError, Planner, SymbolicPlanner
 from rovid.program import ProgramCall, ProgramError, bind, keypoint_variables
 from rovid.safety import JointCheck, SafetyLimits
 from rovid.skills import SkillConfig, SkillError, compile_program
@@ -185,8 +185,7 @@ class Pipeline:
             result.targets = stage("targets", lambda: self._targets(result.instruction, view))
             first = self.arm_names[0]
             sketch_rgb = sketch if isinstance(sketch, np.ndarray) and sketch.ndim == 3 else view.rgb
-            result.plan = stage("plan", lambda: self.planner.plan(view.rgb, sketch_rgb[..., :3], result.instruction,
-                                                                  result.targets[first]))
+            result.plan = stage("plan", lambda: self._plan(view, sketch_rgb[..., :3], result.instruction, result.targets[first]))
             groups = stage("compile", lambda: self._group(result.plan.calls, result.instruction))
             result.timings["sketch_to_motion"] = (time.perf_counter() - t_start) * 1000
             self._execute(groups, result, job_id, emit)
@@ -201,6 +200,12 @@ class Pipeline:
         emit(JobEvent(job_id, result.state, reason=result.reason, progress=1.0 if result.success else 0.0,
                       timings=dict(result.timings)))
         return result
+
+    def _plan(self, view: CameraView, sketch: np.ndarray, instruction: Instruction, targets: tuple[StepTargets, ...]) -> Plan:
+        try:
+            return self.planner.plan(view.rgb, sketch, instruction, targets)
+        except (PlanError, ProgramError) as e:
+            raise JobFailed("plan", str(e)) from e
 
     def _keypoints(self, sketch: Any) -> Instruction:
         try:

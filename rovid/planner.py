@@ -24,6 +24,10 @@ from rovid.program import ProgramCall, keypoint_variables, parse_program
 from rovid.targets import ArrowTargets, StepTargets
 
 
+class PlanError(RuntimeError):
+    """No usable plan: the message says why (no answer, no code, invalid code...)."""
+
+
 @dataclass(frozen=True)
 class Plan:
     """What to do: ``task`` sentence, ``steps`` in order, the program ``code`` and its

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -423,7 +424,7 @@ def run_task(task: SimTask, seed: int = 0, style: Style = Style.GEOMETRIC) -> Ta
     config.sections["sim"].update(seed=seed, scene="tabletop", objects=0, distractors=0, drawer=task.drawer)
     cell = build_cell(config)
     with cell:
-        env = TaskEnv(cell, world_of(cell), np.random.default_rng([seed, abs(hash(task.name)) % 10_000]))
+        env = TaskEnv(cell, world_of(cell), np.random.default_rng([seed, zlib.crc32(task.name.encode())]))
         task.setup(env)
         pipeline = Pipeline(cell)
         pipeline.observe()
