@@ -50,8 +50,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from rovid.demo import print_demo, run_demo
     from rovid.sketch_synth import Style
 
+    from rovid.tasks import TASKS
+
     if args.backend != "sim":
         raise DriverError("rovid demo draws its own sketch on a sim scene: use --backend sim (real cells take jobs from tablets)")
+    if args.task not in TASKS:
+        raise DriverError(f"--task: no sim task '{args.task}'; tasks are {', '.join(TASKS)}")
     with stdout_to_stderr():
         info = run_demo(args.task, Path(args.out), args.seed, Style(args.style))
     if args.json:
@@ -66,6 +70,11 @@ def cmd_bench_tasks(args: argparse.Namespace) -> int:
     from rovid.demo import print_task_bench, run_task_bench
     from rovid.sketch_synth import Style
 
+    from rovid.tasks import TASKS
+
+    unknown = sorted(set(args.task or ()) - set(TASKS))
+    if unknown:
+        raise DriverError(f"--task: no sim task {unknown}; tasks are {', '.join(TASKS)}")
     styles = [Style.GEOMETRIC, Style.LOOSE] if args.style == "both" else [Style(args.style)]
     with stdout_to_stderr():
         report = run_task_bench(args.trials, styles, args.task or None)
@@ -76,10 +85,31 @@ def cmd_bench_tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_daemon_cmd(args: argparse.Namespace) -> int:
+    from rovid.daemon import DaemonConfig, run_daemon
+    from rovid.zenoh_config import config_from_args
+
+    config = DaemonConfig(backend=args.backend, config=args.config, journal=args.journal, zenoh=config_from_args(args),
+                          skip_motion=args.skip_motion, preview_hz=args.preview_hz)
+    return run_daemon(config)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rovid", description="rovid: command a robot arm by drawing on its camera image.")
-    parser.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
+    from rovid.client import add_client_parsers
+    from rovid.zenoh_config import add_zenoh_args
+
+    parser = argparse.ArgumentParser(
+        prog="rovid", description="rovid: command a robot arm by drawing on its camera image. "
+        "With --backend and no command it runs the daemon in the foreground.")
+    parser.add_argument("--log-level", default=None, choices=("debug", "info", "warning", "error"))
+    parser.add_argument("--backend", choices=("sim", "real"), help="run the daemon on this backend")
+    parser.add_argument("--config", metavar="FILE", help="the daemon's cell.toml (required for --backend real)")
+    parser.add_argument("--journal", default="rovid-journal.sqlite", metavar="PATH", help="the job journal (SQLite)")
+    parser.add_argument("--preview-hz", type=float, default=0.5, help="camera preview rate [Hz], 0 = off")
+    parser.add_argument("--skip-motion", action="store_true", help="plan jobs without moving (dry runs, API benchmarks)")
+    add_zenoh_args(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    add_client_parsers(sub)
 
     doctor = sub.add_parser("doctor", help="connect to every arm and camera, read once, print a health table")
     _add_cell_args(doctor)
@@ -96,11 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     control.add_argument("--json", action="store_true")
     control.set_defaults(func=cmd_bench_control)
 
-    from rovid.tasks import TASKS
-
     demo = sub.add_parser("demo", help="build a sim scene, draw a sketch, run the whole pipeline, write a report")
     demo.add_argument("--backend", choices=("sim", "real"), default="sim")
-    demo.add_argument("--task", choices=sorted(TASKS), default="move_to_spot")
+    demo.add_argument("--task", default="move_to_spot", help="a task of the sim suite (README lists them)")
     demo.add_argument("--out", default="rovid-demo", help="report folder (default ./rovid-demo)")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--style", choices=("geometric", "loose"), default="geometric")
@@ -110,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     tasks = benches.add_parser("tasks", help="the sim task suite: success rates, path and final errors")
     tasks.add_argument("--trials", type=int, default=20, help="seeds per task and style")
     tasks.add_argument("--style", choices=("geometric", "loose", "both"), default="both")
-    tasks.add_argument("--task", action="append", choices=sorted(TASKS), help="only this task (repeatable)")
+    tasks.add_argument("--task", action="append", help="only this task (repeatable)")
     tasks.add_argument("--json", action="store_true")
     tasks.set_defaults(func=cmd_bench_tasks)
 
@@ -122,17 +150,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rovid.client import NoAnswer
     from rovid.logs import setup_logging
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    setup_logging(args.log_level)
+    if args.command is None and args.backend is not None:
+        args.func, args.command = run_daemon_cmd, "daemon"
+    setup_logging(args.log_level or ("info" if args.command == "daemon" else "warning"))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return args.func(args)
-    except DriverError as e:
+    except (DriverError, NoAnswer) as e:
         print(f"rovid {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -112,40 +112,63 @@ WEAK_VALUE = 0.45
 WEAK_REACH_PX = 1
 
 
+@functools.lru_cache(maxsize=8)
+def _packed_luts(palette: Palette) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Three 256-entry tables that turn the H, S and V planes into bit codes in one pass each.
+
+    hue: bit 2e = sure hue of entry e, bit 2e+1 = weak hue of entry e, top bit = a hue outside
+    every family (by UNKNOWN_HUE_MARGIN_DEG). sat and val: bit 0 = sure level, bit 1 = weak
+    level, bit 2 = vivid (unknown-ink) level, bit 3+e = under entry e's saturation cap (val:
+    always set), so sat & val holds each bit only when both planes pass.
+    """
+    n = len(palette.entries)
+    hue = np.zeros(256, np.uint32)
+    sure, weak, known = _hue_luts(palette), _hue_luts(palette, WEAK_HUE_DEG), _hue_luts(palette, UNKNOWN_HUE_MARGIN_DEG)
+    outside = np.ones(256, bool)
+    for e, entry in enumerate(palette.entries):
+        hue |= sure[entry.name].astype(np.uint32) << (2 * e)
+        hue |= weak[entry.name].astype(np.uint32) << (2 * e + 1)
+        outside &= known[entry.name] == 0
+    hue |= outside.astype(np.uint32) << (2 * n)
+    sat = (_level_lut(palette.min_saturation) | _level_lut(WEAK_SATURATION) << 1
+           | _level_lut(UNKNOWN_SATURATION) << 2).astype(np.uint32)
+    val = (_level_lut(palette.min_value) | _level_lut(WEAK_VALUE) << 1
+           | _level_lut(UNKNOWN_VALUE) << 2).astype(np.uint32)
+    for e, entry in enumerate(palette.entries):
+        sat |= _level_lut(0.0, entry.max_saturation).astype(np.uint32) << (3 + e)
+        val |= np.uint32(1 << (3 + e))
+    dtype = np.uint8 if 2 * n + 1 <= 8 and 3 + n <= 8 else np.int32
+    return hue.astype(dtype), sat.astype(dtype), val.astype(dtype)
+
+
 def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
     """Ink masks of a camera frame with a sketch on it, by hue family, saturation and value.
 
     Sure ink passes the palette's hue tolerance and saturation/value floors; around it, a
     rim of weaker evidence (JPEG's blurred chroma at the edges of thin strokes) is added by
     hysteresis, so a 2-px stroke stays one piece without letting large dull objects in.
-    Works with 256-entry lookup tables on the HSV planes (a few ms for 640x480).
+    Three lookup tables turn the HSV planes into bit codes (see _packed_luts); a few ms for
+    640x480 on one core.
     """
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
     hue, sat, val = cv2.split(hsv)
-    bright = cv2.LUT(sat, _level_lut(palette.min_saturation)) & cv2.LUT(val, _level_lut(palette.min_value))
-    dull = cv2.LUT(sat, _level_lut(WEAK_SATURATION)) & cv2.LUT(val, _level_lut(WEAK_VALUE))
-    reach = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * WEAK_REACH_PX + 1, 2 * WEAK_REACH_PX + 1)) if WEAK_REACH_PX else None
+    hue_lut, sat_lut, val_lut = _packed_luts(palette)
+    hue_code = cv2.LUT(hue, hue_lut)
+    level = cv2.LUT(sat, sat_lut) & cv2.LUT(val, val_lut)
+    reach = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * WEAK_REACH_PX + 1, 2 * WEAK_REACH_PX + 1))
     kernel = np.ones((3, 3), np.uint8)
-    sure_hue, weak_hue = _hue_luts(palette), _hue_luts(palette, WEAK_HUE_DEG)
     masks = {}
-    for entry in palette.entries:
-        cap = cv2.LUT(sat, _level_lut(0.0, entry.max_saturation)) if entry.max_saturation < 1.0 else None
-        sure = cv2.LUT(hue, sure_hue[entry.name]) & bright
-        weak = cv2.LUT(hue, weak_hue[entry.name]) & dull
-        if cap is not None:
-            sure &= cap
-            weak &= cap
-        if WEAK_REACH_PX > 0:
-            mask = sure | (weak & cv2.dilate(sure, reach))
-        else:  # hysteresis: every weak region that holds sure ink
-            n, labels = cv2.connectedComponents(weak | sure, connectivity=8)
-            keep = np.zeros(n, np.uint8)
-            keep[np.unique(labels[sure > 0])] = 1
-            keep[0] = 0
-            mask = keep[labels]
+    for e, entry in enumerate(palette.entries):
+        cap = 1 << (3 + e)
+        ok = (level & cap) > 0
+        sure = (((hue_code >> (2 * e)) & 1) > 0) & ((level & 1) > 0) & ok
+        weak = (((hue_code >> (2 * e + 1)) & 1) > 0) & ((level & 2) > 0) & ok
+        sure = sure.view(np.uint8)
+        mask = sure | (weak.view(np.uint8) & cv2.dilate(sure, reach))
         masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+    vivid = ((hue_code >> (2 * len(palette.entries))) & 1).astype(np.uint8) & ((level >> 2) & 1).astype(np.uint8)
     h, w = rgb.shape[:2]
-    return InkMasks(w, h, masks, _unknown_strokes_in_frame(rgb, hue, sat, val, palette), rgb=rgb)
+    return InkMasks(w, h, masks, _unknown_strokes_in_frame(rgb, vivid, palette), rgb=rgb)
 
 
 # A camera frame is full of saturated colour (wood, cans, labels), so only what looks drawn
@@ -157,14 +180,11 @@ UNKNOWN_HUE_MARGIN_DEG = 15.0
 UNKNOWN_MIN_LENGTH_PX = 60.0
 
 
-def _unknown_strokes_in_frame(rgb: np.ndarray, hue: np.ndarray, sat: np.ndarray, val: np.ndarray,
-                              palette: Palette) -> tuple[KeypointWarning, ...]:
-    """Warnings for stroke-like marks in a vivid colour outside the palette, with their boxes."""
-    vivid = cv2.LUT(sat, _level_lut(UNKNOWN_SATURATION)) & cv2.LUT(val, _level_lut(UNKNOWN_VALUE))
-    known = np.zeros(256, np.uint8)
-    for lut in _hue_luts(palette, UNKNOWN_HUE_MARGIN_DEG).values():
-        known |= lut
-    mask = vivid & cv2.LUT(hue, 1 - known)
+def _unknown_strokes_in_frame(rgb: np.ndarray, mask: np.ndarray, palette: Palette) -> tuple[KeypointWarning, ...]:
+    """Warnings for stroke-like marks in a vivid colour outside the palette, with their boxes.
+
+    mask is 1 where a pixel is vivid and of a hue outside every palette family.
+    """
     out = []
     for x, y, w, h, comp in ink_components(mask, 60):
         if max(w, h) < 40:
@@ -1312,19 +1332,16 @@ def _stroke_role(s: StrokePath, config: KeypointConfig) -> _StrokeRole:
                 and arc <= 1.35 * 2 * math.pi * fit.radius):
             ring = fit.radius < max(13.0, 2.3 * width)
             return _StrokeRole("ring" if ring else "circle", s, fit.center, fit)
+    tip = _v_stroke_tip(pts, width)
     span = np.ptp(pts, axis=0)
     if max(span) + width <= config.digit_max_size_px and arc < 3.5 * config.digit_max_size_px:
-        v = _v_stroke_tip(pts, width)
-        return _StrokeRole("v_head", s, v) if v is not None else _StrokeRole("digit", s)
-    v = _v_stroke_tip(pts, width)
-    if v is not None and arc <= 2 * (max(14.0, 4.2 * width) * 1.25) * 1.2:
-        return _StrokeRole("v_head", s, v)
-    return _StrokeRole("shaft", s)
+        return _StrokeRole("digit", s, tip)  # or a small V, or a very short shaft: decided by what touches it
+    return _StrokeRole("v_head" if tip is not None else "shaft", s, tip)
 
 
 def _v_stroke_tip(pts: np.ndarray, width: float) -> np.ndarray | None:
     """The apex of a barb-apex-barb stroke (an open V), or None: the point farthest from the
-    chord, where the two arms, of similar length, meet at 25..150 degrees."""
+    chord, where two straight arms of similar length meet at 25..120 degrees."""
     if len(pts) < 3:
         return None
     a, b = pts[0], pts[-1]
@@ -1336,8 +1353,13 @@ def _v_stroke_tip(pts: np.ndarray, width: float) -> np.ndarray | None:
     l1, l2 = np.linalg.norm(pts[k] - a), np.linalg.norm(pts[k] - b)
     if min(l1, l2) < max(3.0, width) or max(l1, l2) > 2.5 * min(l1, l2):
         return None
+    for arm, l in ((pts[:k + 1], l1), (pts[k:], l2)):  # a V's arms are straight; a bent shaft's are not
+        d = _unit(arm[-1] - arm[0])
+        rel = arm - arm[0]
+        if np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])) > max(1.5, 0.06 * l):
+            return None
     spread = math.degrees(math.acos(np.clip(np.dot(_unit(a - pts[k]), _unit(b - pts[k])), -1, 1)))
-    return pts[k].copy() if 25.0 <= spread <= 150.0 else None
+    return pts[k].copy() if 25.0 <= spread <= 120.0 else None
 
 
 def parse_strokes(strokes: list[StrokePath], config: KeypointConfig) -> tuple[list[Symbol], list[KeypointWarning]] | None:
@@ -1351,42 +1373,51 @@ def parse_strokes(strokes: list[StrokePath], config: KeypointConfig) -> tuple[li
     problem with its region.
     """
     roles = [_stroke_role(s, config) for s in strokes]
-    heads = [r for r in roles if r.kind in ("v_head", "tri_head")]
-    shafts = [r for r in roles if r.kind == "shaft"]
-    claimed: set[int] = set()
+    order = sorted(range(len(roles)), key=lambda i: ("shaft", "digit", "v_head", "tri_head").index(roles[i].kind)
+                   if roles[i].kind in ("shaft", "digit", "v_head", "tri_head") else 9)
+    claimed: set[int] = set()  # strokes used as heads
+    as_shaft: set[int] = set()
     arrows: list[tuple[Arrow, np.ndarray]] = []
-    for sh in shafts:
+    for si in order:
+        sh = roles[si]
+        if sh.kind not in ("shaft", "digit", "v_head") or si in claimed:
+            continue
         pts = sh.stroke.points
         width = float(np.mean(sh.stroke.widths))
         ends = []
         for end_i, end in ((0, pts[0]), (len(pts) - 1, pts[-1])):
-            for h_i, h in enumerate(heads):
-                if h_i in claimed:
+            for h_i, h in enumerate(roles):
+                if h_i in claimed or h_i in as_shaft or h_i == si:
                     continue
-                if h.kind == "v_head" and np.linalg.norm(h.point - end) <= max(3.0, width):
+                if h.kind in ("v_head", "digit") and h.point is not None and np.linalg.norm(h.point - end) <= max(3.0, width):
                     ends.append((end_i, h_i, h.point))
                 elif h.kind == "tri_head":
                     tri = h.stroke.points.astype(np.float32)
                     if cv2.pointPolygonTest(tri, (float(end[0]), float(end[1])), True) >= -max(2.0, width):
-                        tip = tri[int(np.argmax(np.linalg.norm(tri - pts[len(pts) - 1 - end_i], axis=1)))]
+                        inward = pts[min(len(pts) - 1, 8)] if end_i == 0 else pts[max(0, len(pts) - 9)]
+                        tip = tri[int(np.argmax(tri @ _unit(end - inward)))]  # the corner the shaft runs at
                         ends.append((end_i, h_i, tip.astype(np.float64)))
         if len(ends) != 1:
-            return None
+            if sh.kind == "shaft":
+                return None  # no head, or a head at both ends
+            continue
         end_i, h_i, tip = ends[0]
         claimed.add(h_i)
+        as_shaft.add(si)
         shaft = pts if end_i == len(pts) - 1 else pts[::-1]
         tail = _stroke_tail(shaft[0], roles, width)
         path = np.concatenate([[tail], shaft, [tip]])
         path = path[np.r_[True, np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-6]]
         waypoints = tuple((float(x), float(y)) for x, y in resample_polyline(path, config.waypoint_spacing_px)[1:-1])
         arrows.append((Arrow((float(tail[0]), float(tail[1])), waypoints, (float(tip[0]), float(tip[1]))), path))
-    if len(claimed) != len(heads) or _any_crossing([p for _, p in arrows]):
+    heads = [i for i, r in enumerate(roles) if r.kind in ("v_head", "tri_head")]
+    if any(i not in claimed and i not in as_shaft for i in heads) or _any_crossing([p for _, p in arrows]):
         return None
     circles = [Circle((float(r.point[0]), float(r.point[1])), r.fit.radius, confidence=_circle_confidence(r.fit))
                for r in roles if r.kind == "circle"]
     symbols = _attach_rotations(arrows, circles)
     small = [(_points_region(r.stroke.points, float(np.max(r.stroke.widths)), 1 << 30, 1 << 30), None)
-             for r in roles if r.kind == "digit"]
+             for i, r in enumerate(roles) if r.kind == "digit" and i not in claimed and i not in as_shaft]
     arm = _arm_digit(small, symbols)
     if arm is not None:
         symbols = [_with_arm(sym, arm) for sym in symbols]

@@ -110,6 +110,7 @@ class Pipeline:
         self.grasps = grasps or DepthGraspPlanner()
         self.config = config or PipelineConfig()
         self.arm_names = list(cell.arms)
+        self.default_arm: str | None = None  # the arm undigited symbols go to (None: the first)
         self.loops: dict[str, ControlLoop] = {}
         self._cancel = threading.Event()
         self._lock = threading.Lock()
@@ -127,6 +128,8 @@ class Pipeline:
             return self.loops[arm]
 
     def arm_for(self, digit: int | None) -> str:
+        if digit is None and self.default_arm is not None:
+            return self.default_arm
         index = (digit or 1) - 1
         if not 0 <= index < len(self.arm_names):
             raise JobFailed("plan", f"the sketch names arm {digit}, but the cell has {len(self.arm_names)} arm(s): {self.arm_names}")

@@ -1,0 +1,380 @@
+"""The rovid daemon: tablets send sketch jobs over Zenoh; the cell runs them one at a time.
+
+Keys (``<cell>`` is the cell's name; README lists every payload):
+  queryable  rovi/<cell>/jobs/submit            sketch in, {"job_id", "state"} or {"error"} out
+  queryable  rovi/<cell>/jobs                   the job list
+  queryable  rovi/<cell>/jobs/<id>              one job record
+  queryable  rovi/<cell>/jobs/<id>/cancel       cancel a queued or running job
+  publisher  rovi/<cell>/jobs/<id>/events       one JSON object per job change
+  publisher  rovi/<cell>/arms/<arm>/state       arm state at the control rate
+  publisher  rovi/<cell>/cameras/<cam>/preview  JPEG previews
+  queryable  rovi/<cell>/cameras/<cam>/snapshot full-resolution PNG, intrinsics in the attachment
+  queryable  rovi/<cell>/estop, .../estop/release
+  token      rovi/<cell>/alive
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import zenoh
+
+from drivers.cell import Cell
+from drivers.errors import DriverError
+from drivers.poses import matrix_to_quat
+from rovid.api import MAX_PAYLOAD, ApiError, RateLimiter, decode_sketch, parse_options
+from rovid.backends import build_cell, resolve_config
+from rovid.journal import Journal
+from rovid.keypoints import extract
+from rovid.instruction import KeypointError
+from rovid.pipeline import JobEvent, Pipeline, PipelineConfig
+from rovid.sd_notify import notify, watchdog_interval
+
+log = logging.getLogger("rovid.daemon")
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """How the daemon runs: backend and cell file, journal path, Zenoh config, limits, rates [Hz]."""
+
+    backend: str = "sim"
+    config: str | None = None
+    journal: str = "rovid-journal.sqlite"
+    zenoh: zenoh.Config | None = None
+    max_payload: int = MAX_PAYLOAD
+    rate_limit: float = 5.0
+    rate_burst: int = 20
+    state_hz: float = 20.0
+    preview_hz: float = 0.5
+    skip_motion: bool = False  # plan jobs but do not move (API benchmarks, dry runs)
+
+
+@dataclass
+class _Running:
+    job_id: str = ""
+    cancel_requested: bool = False
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+class Daemon:
+    """Owns the cell, the pipeline, the journal and the Zenoh session."""
+
+    def __init__(self, config: DaemonConfig):
+        self.config = config
+        cell_config = resolve_config(config.backend, config.config)
+        if config.backend == "sim":
+            cell_config.sections.setdefault("sim", {})["realtime"] = True  # people watch a daemon's arm
+        self.cell: Cell = build_cell(cell_config)
+        self.prefix = f"rovi/{self.cell.name}"
+        self.journal = Journal(config.journal)
+        self.limiter = RateLimiter(config.rate_limit, config.rate_burst)
+        self.pipeline: Pipeline | None = None
+        self.session: zenoh.Session | None = None
+        self._declared: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._stop = threading.Event()
+        self._work = threading.Event()
+        self._estop = threading.Event()
+        self._running = _Running()
+        self._threads: list[threading.Thread] = []
+
+    # -- life cycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        interrupted = self.journal.recover()
+        if interrupted:
+            log.warning("jobs interrupted by the last shutdown: %s", ", ".join(interrupted))
+        self.cell.connect()
+        self.pipeline = Pipeline(self.cell, config=PipelineConfig())
+        for arm in self.cell.arms:
+            self.pipeline.loop(arm)  # activate every arm
+        self.pipeline.observe()  # park the arms so snapshots show the table
+        self.session = zenoh.open(self.config.zenoh or zenoh.Config())
+        self._declare()
+        for target, name in ((self._worker, "jobs"), (self._telemetry, "telemetry")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+        self._work.set()
+        notify("READY=1")
+        notify(f"STATUS=cell {self.cell.name}: {len(self.cell.arms)} arm(s), {len(self.cell.cameras)} camera(s)")
+        log.info("rovid ready: cell %s, keys %s/**, journal %s", self.cell.name, self.prefix, self.config.journal)
+
+    def serve(self) -> None:
+        """Block until SIGTERM / SIGINT, sending systemd watchdog pings meanwhile."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self._stop.set())
+        interval = watchdog_interval() or 1.0
+        while not self._stop.wait(interval):
+            if watchdog_interval():
+                notify("WATCHDOG=1")
+        self.shutdown()
+
+    def shutdown(self) -> None:
+        """Stop motion, finish journal writes, close the session and the cell (within ~2 s)."""
+        notify("STOPPING=1")
+        self._stop.set()
+        self._work.set()
+        if self.pipeline is not None:
+            self.pipeline.cancel()
+        for t in self._threads:
+            t.join(timeout=1.5)
+        with self._running.lock:
+            job_id = self._running.job_id
+        if job_id:
+            self._record(JobEvent(job_id, "interrupted", reason="the daemon was stopped during the job"))
+        for entity in self._declared:
+            entity.undeclare()
+        if self.session is not None:
+            self.session.close()
+        try:
+            self.cell.close()
+        except DriverError as e:
+            log.error("closing the cell: %s", e)
+        self.journal.close()
+        log.info("rovid stopped")
+
+    # -- Zenoh --------------------------------------------------------------------------------
+    def _declare(self) -> None:
+        s, p = self.session, self.prefix
+        if s is None:
+            raise RuntimeError("declare before the session is open")
+        self._declared += [
+            s.declare_queryable(f"{p}/jobs/**", self._on_jobs_query),
+            s.declare_queryable(f"{p}/estop", self._on_estop),
+            s.declare_queryable(f"{p}/estop/release", self._on_estop_release),
+            s.liveliness().declare_token(f"{p}/alive"),
+        ]
+        for cam in self.cell.cameras:
+            self._declared.append(s.declare_queryable(f"{p}/cameras/{cam}/snapshot", self._snapshot_handler(cam)))
+
+    def _publish(self, key: str, payload: bytes, encoding: zenoh.Encoding = JSON) -> None:
+        if self.session is None or self._stop.is_set() and not key.endswith("/events"):
+            return
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(key, encoding=encoding, reliability=zenoh.Reliability.RELIABLE,
+                                                                         congestion_control=zenoh.CongestionControl.BLOCK)
+        pub.put(payload)
+
+    def _reply(self, query: zenoh.Query, body: dict[str, Any], attachment: bytes | None = None) -> None:
+        query.reply(query.key_expr, json.dumps(body), encoding=JSON, attachment=attachment)
+
+    def _on_jobs_query(self, query: zenoh.Query) -> None:
+        parts = str(query.key_expr)[len(self.prefix) + 1:].split("/")
+        try:
+            if parts == ["jobs", "submit"]:
+                self._reply(query, self._submit(query))
+            elif parts == ["jobs"]:
+                self._reply(query, {"jobs": [self._public(r.to_dict()) for r in self.journal.jobs()]})
+            elif len(parts) == 2:
+                record = self.journal.get(parts[1])
+                if record is None:
+                    raise ApiError("unknown_job", f"no job {parts[1]!r}")
+                self._reply(query, {**self._public(record.to_dict()), "events": self.journal.events(parts[1])})
+            elif len(parts) == 3 and parts[2] == "cancel":
+                self._reply(query, self._cancel(parts[1]))
+            else:
+                raise ApiError("unknown_key", f"{query.key_expr} is not a rovid key; see README 'Zenoh API'")
+        except ApiError as e:
+            self._reply(query, e.to_reply())
+        except Exception as e:  # a reply, never a crash: log it with its traceback
+            log.exception("query %s failed", query.key_expr)
+            self._reply(query, ApiError("internal", f"internal error: {type(e).__name__}: {e}").to_reply())
+
+    @staticmethod
+    def _public(record: dict[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in record.items() if k != "result" or v is not None}
+
+    def _submit(self, query: zenoh.Query) -> dict[str, Any]:
+        if self._estop.is_set():
+            raise ApiError("estop_engaged", f"the e-stop is engaged; release it with {self.prefix}/estop/release first")
+        attachment = query.attachment.to_bytes() if query.attachment is not None else None
+        options = parse_options(attachment, list(self.cell.cameras), list(self.cell.arms))
+        if options.planner == "vlm":
+            raise ApiError("planner_unavailable", "this daemon has no VLM endpoint configured; use planner null or 'symbolic'")
+        self.limiter.check(options.client)
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        encoding = str(query.encoding) if query.encoding is not None else ""
+        sketch = decode_sketch(payload, encoding, self.cell.cameras[options.camera].intrinsics, self.config.max_payload)
+        try:
+            extract(sketch)
+        except KeypointError as e:
+            raise ApiError("unparsable_sketch", str(e), code_detail=e.code,
+                           region=e.region.to_list() if e.region else None) from e
+        record, created = self.journal.submit(payload, encoding, options.camera, options.__dict__, options.client, options.request_id)
+        if created:
+            self._publish(f"{self.prefix}/jobs/{record.job_id}/events", json.dumps(JobEvent(record.job_id, "queued").to_dict()).encode())
+            self._work.set()
+        return {"job_id": record.job_id, "state": record.state}
+
+    def _cancel(self, job_id: str) -> dict[str, Any]:
+        record = self.journal.get(job_id)
+        if record is None:
+            raise ApiError("unknown_job", f"no job {job_id!r}")
+        with self._running.lock:
+            if self._running.job_id == job_id:
+                self._running.cancel_requested = True
+                if self.pipeline is not None:
+                    self.pipeline.cancel()
+                return {"job_id": job_id, "state": "cancelling"}
+        if record.state == "queued":
+            self._record(JobEvent(job_id, "cancelled", reason="cancelled by request before it ran"))
+            return {"job_id": job_id, "state": "cancelled"}
+        raise ApiError("not_cancellable", f"job {job_id} is {record.state}; only queued or running jobs can be cancelled")
+
+    def _on_estop(self, query: zenoh.Query) -> None:
+        self._estop.set()
+        if self.pipeline is not None:
+            self.pipeline.emergency_stop()
+        log.error("E-STOP requested over Zenoh")
+        self._reply(query, {"estop": True})
+
+    def _on_estop_release(self, query: zenoh.Query) -> None:
+        try:
+            for name, arm in self.cell.arms.items():
+                arm.clear_fault()
+                arm.activate()
+                if self.pipeline is not None and name in self.pipeline.loops:
+                    self.pipeline.loops[name].release_estop()
+            self._estop.clear()
+            self._work.set()
+            self._reply(query, {"estop": False})
+        except DriverError as e:
+            self._reply(query, ApiError("estop_release_failed", str(e)).to_reply())
+
+    def _snapshot_handler(self, camera: str):
+        def handle(query: zenoh.Query) -> None:
+            try:
+                if self.config.backend == "sim" and self._busy():
+                    raise ApiError("busy", "the sim renders snapshots only between jobs (rendering pauses its physics)")
+                frame = self.cell.cameras[camera].read(timeout=2.0)
+                ok, png = cv2.imencode(".png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+                k = self.cell.cameras[camera].intrinsics
+                meta = {"camera": camera, "serial": self.cell.cameras[camera].serial, "time": frame.timestamp,
+                        "frame_number": frame.frame_number, "width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy,
+                        "cx": k.cx, "cy": k.cy, "model": k.model, "coeffs": list(k.coeffs)}
+                query.reply(query.key_expr, png.tobytes(), encoding=zenoh.Encoding.IMAGE_PNG, attachment=json.dumps(meta))
+            except ApiError as e:
+                self._reply(query, e.to_reply())
+            except DriverError as e:
+                self._reply(query, ApiError("camera_error", str(e)).to_reply())
+        return handle
+
+    # -- jobs ------------------------------------------------------------------------------------
+    def _busy(self) -> bool:
+        with self._running.lock:
+            return bool(self._running.job_id)
+
+    def _record(self, event: JobEvent, plan: dict[str, Any] | None = None, result: dict[str, Any] | None = None) -> None:
+        d = event.to_dict()
+        self.journal.update(event.job_id, d, plan, result)
+        self._publish(f"{self.prefix}/jobs/{event.job_id}/events", json.dumps(d).encode())
+
+    def _worker(self) -> None:
+        while not self._stop.is_set():
+            self._work.wait(timeout=1.0)
+            self._work.clear()
+            while not self._stop.is_set() and not self._estop.is_set():
+                queued = self.journal.queued()
+                if not queued:
+                    break
+                self._run_job(queued[0])
+
+    def _run_job(self, job_id: str) -> None:
+        record = self.journal.get(job_id)
+        if record is None or self.pipeline is None:
+            return
+        with self._running.lock:
+            self._running.job_id, self._running.cancel_requested = job_id, False
+        try:
+            sketch = decode_sketch(self.journal.payload(job_id), record.encoding, self.cell.cameras[record.camera].intrinsics,
+                                   self.config.max_payload)
+            if self.config.skip_motion:
+                self._dry_run(job_id, sketch)
+                return
+            self.pipeline.config = PipelineConfig(camera=record.camera)
+            self.pipeline.default_arm = record.options.get("arm")
+            result = self.pipeline.run(sketch, job_id=job_id, on_event=self._on_job_event)
+            if self._stop.is_set() and result.state != "succeeded":
+                return  # shutdown() records the job as interrupted
+            final = JobEvent(job_id, result.state, reason=result.reason, progress=1.0 if result.success else 0.0,
+                             timings=dict(result.timings))
+            self._record(final, result.plan.to_dict() if result.plan else None,
+                         {"timings_ms": {k: round(v, 1) for k, v in result.timings.items()}})
+        except ApiError as e:
+            self._record(JobEvent(job_id, "failed", reason=f"{e.code}: {e.message}"))
+        finally:
+            with self._running.lock:
+                self._running.job_id = ""
+
+    def _on_job_event(self, event: JobEvent) -> None:
+        if event.state in ("succeeded", "failed", "cancelled"):
+            return  # the worker records the final state once, with the plan
+        self._record(event)
+
+    def _dry_run(self, job_id: str, sketch: Any) -> None:
+        t = time.perf_counter()
+        self._record(JobEvent(job_id, "planning"))
+        instruction = extract(sketch)
+        from rovid.planner import SymbolicPlanner
+
+        image = np.zeros((instruction.height, instruction.width, 3), np.uint8)
+        plan = SymbolicPlanner().plan(image, image, instruction)
+        timings = {"plan": (time.perf_counter() - t) * 1000}
+        self._record(JobEvent(job_id, "succeeded", progress=1.0, reason="motion skipped (dry run)", timings=timings), plan.to_dict())
+
+    # -- telemetry --------------------------------------------------------------------------------
+    def _telemetry(self) -> None:
+        period = 1.0 / self.config.state_hz
+        preview_every = int(round(self.config.state_hz / self.config.preview_hz)) if self.config.preview_hz > 0 else 0
+        k, t0 = 0, time.monotonic()
+        while not self._stop.is_set():
+            k += 1
+            for name, arm in self.cell.arms.items():
+                try:
+                    self._publish(f"{self.prefix}/arms/{name}/state", json.dumps(_state_json(arm.read_state())).encode())
+                except DriverError as e:
+                    log.warning("arm %s state: %s", name, e)
+            if preview_every and k % preview_every == 0 and not (self.config.backend == "sim" and self._busy()):
+                self._previews()
+            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+
+    def _previews(self) -> None:
+        for name, cam in self.cell.cameras.items():
+            try:
+                frame = cam.read(timeout=1.0)
+            except DriverError as e:
+                log.warning("camera %s preview: %s", name, e)
+                continue
+            ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 70])
+            if ok:
+                self._publish(f"{self.prefix}/cameras/{name}/preview", jpeg.tobytes(), zenoh.Encoding.IMAGE_JPEG)
+
+
+def _state_json(s: Any) -> dict[str, Any]:
+    return {"time": s.timestamp, "q": [round(float(v), 5) for v in s.q], "dq": [round(float(v), 5) for v in s.dq],
+            "tcp": {"xyz": [round(float(v), 5) for v in s.tcp_pose[:3, 3]],
+                    "quat_xyzw": [round(float(v), 6) for v in matrix_to_quat(s.tcp_pose[:3, :3])]},
+            "gripper_opening": round(float(s.gripper_opening), 5), "fault_code": s.fault_code,
+            "fault_message": s.fault_message, "accepts_motion": s.accepts_motion}
+
+
+def run_daemon(config: DaemonConfig) -> int:
+    daemon = Daemon(config)
+    try:
+        daemon.start()
+    except Exception:
+        daemon.journal.close()
+        raise
+    daemon.serve()
+    return 0
