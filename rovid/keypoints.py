@@ -376,20 +376,31 @@ def _codes(flat: np.ndarray, idx: np.ndarray, offs: np.ndarray) -> np.ndarray:
 def thin(mask: np.ndarray) -> np.ndarray:
     """One-pixel-wide 8-connected skeleton of a 0/1 mask (Zhang-Suen, then corner clean-up).
 
-    The mask must have a zero border of at least one pixel.
+    The mask must have a zero border of at least one pixel. Vectorised over pixels; each
+    sub-iteration only re-tests pixels whose neighbourhood changed since that sub-iteration
+    last ran (the result is the same as testing them all).
     """
     flat = mask.astype(np.uint8).ravel().copy()
     offs = _offsets(mask.shape[1])
-    idx = np.flatnonzero(flat)
+    dirty = [flat.astype(bool), flat.astype(bool)]  # per sub-iteration: pixels to re-test
     changed = True
     while changed:
         changed = False
-        for lut in (_ZS1, _ZS2):
-            kill = lut[_codes(flat, idx, offs)]
-            if kill.any():
-                flat[idx[kill]] = 0
-                idx = idx[~kill]
-                changed = True
+        for k, lut in enumerate((_ZS1, _ZS2)):
+            cand = np.flatnonzero(dirty[k])
+            dirty[k][cand] = False
+            if len(cand) == 0:
+                continue
+            dead = cand[lut[_codes(flat, cand, offs)]]
+            if len(dead) == 0:
+                continue
+            flat[dead] = 0
+            changed = True
+            near = (dead[:, None] + offs[None, :]).ravel()
+            near = near[flat[near] > 0]
+            dirty[0][near] = True
+            dirty[1][near] = True
+    idx = np.flatnonzero(flat)
     for i in idx[_REDUNDANT[_codes(flat, idx, offs)]]:
         code = 0
         for bit, off in enumerate(offs):
@@ -937,6 +948,12 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
                 heads.append(head)
         elif len(inc) >= 3 and node.kind == "junction":
             head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc))
+            if head is None:
+                head = _small_filled_head(g, comp, n, inc)
+            if head is not None:
+                heads.append(head)
+        elif len(inc) == 2 and node.kind == "junction":
+            head = _small_filled_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 2 and node.kind == "blob":
@@ -944,6 +961,45 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             if head is not None:
                 heads.append(head)
     return heads
+
+
+def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
+    """A filled triangle too small for its pen to leave a thick blob: its skeleton is a short
+    fork (spokes to the corners) at the end of the shaft. The ink there, with the shaft
+    painted out, must be solid and clearly wider than the pen; the tip is the corner of its
+    enclosing triangle farthest along the shaft's direction of travel."""
+    hw = g.half_width
+    size = max(14.0, 8.4 * hw)
+    shaft = max(inc, key=lambda i: g.edges[i].length)
+    spokes = [i for i in inc if i != shaft]
+    if g.edges[shaft].length < size or any(
+            g.nodes[g.other(i, n)].kind != "end" or g.edges[i].length > 0.9 * size for i in spokes):
+        return None
+    pts = g.edges[shaft].from_node(n)
+    forward = -_direction_at(pts, 2 * hw, max(6.0, 3 * hw))
+    painted = np.zeros_like(comp)
+    far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 1.2 * size]
+    if len(far) > 1:
+        cv2.polylines(painted, [np.round(far - 0.5).astype(np.int32)], False, 1, max(1, int(round(2 * hw + 3))))
+    near = np.zeros_like(comp)
+    cx, cy = np.round(g.nodes[n].xy - 0.5).astype(int)
+    cv2.circle(near, (int(cx), int(cy)), int(math.ceil(1.2 * size)), 1, -1)
+    piece = (comp & near & (1 - painted)).astype(np.uint8)
+    ys, xs = np.nonzero(piece)
+    if len(xs) < 12:
+        return None
+    shape = np.stack([xs + 0.5, ys + 0.5], axis=1).astype(np.float32)
+    hull = cv2.convexHull(shape)
+    solidity = len(shape) / max(cv2.contourArea(hull), 1.0)
+    rel = shape - g.nodes[n].xy
+    side = np.array([-forward[1], forward[0]])
+    width = float(np.ptp(rel @ side))
+    if solidity < 0.8 or width < 2 * hw + 5:
+        return None
+    _, tri = cv2.minEnclosingTriangle(hull)
+    verts = tri.reshape(-1, 2).astype(np.float64)
+    tip = verts[int(np.argmax((verts - g.nodes[n].xy) @ forward))]
+    return _Head(n, shaft, tip, 0.7 * min(1.0, solidity))
 
 
 def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
@@ -1089,19 +1145,22 @@ def _is_round(blob: np.ndarray) -> bool:
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     """A thick end that is not round: a filled triangle, or a small V closed up by a wide pen.
 
-    The tip of a convex (filled) head is the corner of its enclosing triangle farthest from
-    the shaft; of a concave one, the ink farthest forward, less the pen's half-width.
+    The tip of a convex (filled) head is the corner of its enclosing triangle farthest along
+    the shaft's direction of travel; of a concave one, the ink farthest forward, less the
+    pen's half-width.
     """
     shape = _blob_shape(g, comp, n)
     if _is_round(shape):
         return None  # a tail dot, not a head
     hull = cv2.convexHull(shape.astype(np.float32))
     solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
-    attach = g.edges[edge].from_node(n)[0]
+    shaft = g.edges[edge].from_node(n)
+    attach = shaft[0]
     if solidity >= 0.85:
         _, tri = cv2.minEnclosingTriangle(hull)
         verts = tri.reshape(-1, 2).astype(np.float64)
-        tip = verts[int(np.argmax(np.linalg.norm(verts - attach, axis=1)))]
+        forward = -_direction_at(shaft, 2 * g.half_width, max(6.0, 3 * g.half_width))
+        tip = verts[int(np.argmax((verts - attach) @ forward))]  # the corner the shaft runs at
         return _Head(n, edge, tip, solidity)
     forward = _unit(shape.mean(axis=0) - attach)
     far = shape[int(np.argmax(shape @ forward))]

@@ -1,0 +1,128 @@
+"""Starts the rovid daemon as a real subprocess on loopback and talks to it with real Zenoh sessions."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from rovid.zenoh_config import zenoh_config
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class DaemonProcess:
+    """``rovid --backend sim`` listening on ``tcp/127.0.0.1:<port>``, journal in ``tmp``."""
+
+    def __init__(self, tmp: Path, *extra: str, journal: Path | None = None):
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.journal = journal or tmp / "journal.sqlite"
+        self.log = tmp / f"daemon-{self.port}.log"
+        self.args = [sys.executable, "-m", "rovid", "--backend", "sim", "--journal", str(self.journal),
+                     "--listen", self.endpoint, "--preview-hz", "0", *extra]
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.session: zenoh.Session | None = None
+
+    def start(self, timeout: float = 60.0) -> "DaemonProcess":
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self.log.open("ab"))
+        self.session = zenoh.open(zenoh_config(connect=[self.endpoint]))
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"the daemon exited with {self.proc.returncode}: {self.log.read_text()[-2000:]}")
+            if list(self.session.liveliness().get("rovi/sim/alive", timeout=1.0)):
+                return self
+            time.sleep(0.3)
+        raise RuntimeError(f"the daemon did not come up within {timeout} s: {self.log.read_text()[-2000:]}")
+
+    def query(self, key: str, payload: bytes | None = None, encoding: zenoh.Encoding | None = None,
+              attachment: dict[str, Any] | bytes | None = None, timeout: float = 15.0) -> zenoh.Sample:
+        kwargs: dict[str, Any] = {"timeout": timeout}
+        if payload is not None:
+            kwargs["payload"] = payload
+        if encoding is not None:
+            kwargs["encoding"] = encoding
+        if attachment is not None:
+            kwargs["attachment"] = attachment if isinstance(attachment, bytes) else json.dumps(attachment)
+        assert self.session is not None
+        replies = [r.ok for r in self.session.get(f"rovi/sim/{key}", **kwargs) if r.ok is not None]
+        if not replies:
+            raise TimeoutError(f"no reply to rovi/sim/{key}")
+        return replies[0]
+
+    def json(self, key: str, **kw: Any) -> dict[str, Any]:
+        return json.loads(self.query(key, **kw).payload.to_bytes())
+
+    def submit(self, png: bytes, **attachment: Any) -> dict[str, Any]:
+        return self.json("jobs/submit", payload=png, encoding=zenoh.Encoding.IMAGE_PNG, attachment={"camera": "top", **attachment})
+
+    def wait_state(self, job_id: str, states: tuple[str, ...], timeout: float = 120.0) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            record = self.json(f"jobs/{job_id}")
+            if record.get("state") in states:
+                return record
+            time.sleep(0.2)
+        raise TimeoutError(f"job {job_id} not in {states} after {timeout} s: {record}")
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> float:
+        """Signal the daemon; returns how long it took to exit [s]."""
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        if self.proc is None or self.proc.poll() is not None:
+            return 0.0
+        t = time.monotonic()
+        os.kill(self.proc.pid, sig)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        return time.monotonic() - t
+
+
+def sketch_on_sim(object_name: str | None = None, shift: float = 0.12) -> tuple[bytes, str, np.ndarray]:
+    """A PNG sketch, drawn on the default sim cell's top view, moving an object ``shift`` m
+    sideways; also the object's name and its goal (world xy). Uses the same seeded layout the
+    daemon builds."""
+    import cv2
+
+    from drivers.poses import invert
+    from rovid.backends import build_cell, resolve_config
+    from rovid.sketch_synth import ArrowSpec, DrawOptions, Style, draw_sketch
+    from sim_backends.world import world_of
+
+    cell = build_cell(resolve_config("sim", None))
+    with cell:
+        world, cam = world_of(cell), cell.cameras["top"]
+        poses = world.object_poses()
+        name = object_name or next(n for n in ("orange_box", "blue_block", "green_sponge") if n in poses)
+        T = poses[name]
+        k = cam.intrinsics
+
+        def px(p: np.ndarray) -> tuple[float, float]:
+            pc = invert(cam.T_world_camera) @ np.array([*p, 1.0])
+            return (k.fx * pc[0] / pc[2] + k.cx + 0.5, k.fy * pc[1] / pc[2] + k.cy + 0.5)
+
+        goal = T[:3, 3] + [0, shift if T[1, 3] < 0 else -shift, 0]
+        goal[2] = 0.0
+        background = np.full((k.height, k.width, 3), (170, 125, 85), np.uint8)  # a tablet's view of the table
+        sketch = draw_sketch(background, [[ArrowSpec(px(T[:3, 3] + [0, 0, 0.02]), px(goal))]],
+                             DrawOptions(style=Style.GEOMETRIC, stroke_width_px=5))
+    ok, png = cv2.imencode(".png", cv2.cvtColor(sketch.image, cv2.COLOR_RGB2BGR))
+    return png.tobytes(), name, goal[:2]
