@@ -3,7 +3,9 @@ controllers) advance with it."""
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
+
+import numpy as np
 
 
 class ManualClock:
@@ -26,3 +28,11 @@ class ManualClock:
 
     def sleep(self, seconds: float) -> None:
         self.sleep_until(self.t + seconds)
+
+
+def drive(arm: Any, clock: ManualClock, delta: list[float], cycles: int, dt: float = 0.05) -> None:
+    """Send ``delta`` every period for ``cycles`` periods, paced on ``clock`` (like a control loop)."""
+    t = clock.now()
+    for k in range(cycles):
+        arm.command_tcp_delta(np.array(delta, dtype=float), dt)
+        clock.sleep_until(t + (k + 1) * dt)
