@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import Any, Callable
 
 from drivers.errors import DriverError
 
@@ -18,70 +19,62 @@ def _add_cell_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", choices=("xarm6", "ur5", "dual"), help="sim only: which shipped sim cell (default xarm6)")
 
 
-def cmd_doctor(args: argparse.Namespace) -> int:
-    from rovid.backends import build_cell, resolve_config
+def _report(args: argparse.Namespace, measure: Callable[[], dict[str, Any]], show: Callable[[dict[str, Any]], None],
+            keys: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Run ``measure`` with C-level stdout kept off ours, then print JSON (``--json``) or text."""
     from rovid.console import print_json, stdout_to_stderr
-    from rovid.doctor import print_report, run_doctor
 
     with stdout_to_stderr():
-        report = run_doctor(build_cell(resolve_config(args.backend, args.config, args.arm)))
+        report = measure()
     if args.json:
-        print_json(report)
+        print_json(report if keys is None else {k: report[k] for k in keys})
     else:
-        print_report(report)
+        show(report)
+    return report
+
+
+def _check_tasks(names: list[str]) -> None:
+    from rovid.tasks import TASKS
+
+    unknown = sorted(set(names) - set(TASKS))
+    if unknown:
+        raise DriverError(f"--task: no sim task {unknown}; tasks are {', '.join(TASKS)}")
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from rovid.backends import build_cell, resolve_config
+    from rovid.doctor import print_report, run_doctor
+
+    report = _report(args, lambda: run_doctor(build_cell(resolve_config(args.backend, args.config, args.arm))), print_report)
     return 0 if report["ok"] else 1
 
 
 def cmd_bench_control(args: argparse.Namespace) -> int:
     from rovid.bench_control import print_control_report, run_control_bench
-    from rovid.console import print_json, stdout_to_stderr
 
-    with stdout_to_stderr():
-        report = run_control_bench(args.rate, args.seconds, args.arm, busy=not args.idle)
-    if args.json:
-        print_json(report)
-    else:
-        print_control_report(report)
+    _report(args, lambda: run_control_bench(args.rate, args.seconds, args.arm, busy=not args.idle), print_control_report)
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from rovid.console import print_json, stdout_to_stderr
     from rovid.demo import print_demo, run_demo
     from rovid.sketch_synth import Style
 
-    from rovid.tasks import TASKS
-
     if args.backend != "sim":
         raise DriverError("rovid demo draws its own sketch on a sim scene: use --backend sim (real cells take jobs from tablets)")
-    if args.task not in TASKS:
-        raise DriverError(f"--task: no sim task '{args.task}'; tasks are {', '.join(TASKS)}")
-    with stdout_to_stderr():
-        info = run_demo(args.task, Path(args.out), args.seed, Style(args.style))
-    if args.json:
-        print_json({k: info[k] for k in ("task", "success", "steps", "plan", "timings_ms", "report_dir")})
-    else:
-        print_demo(info)
+    _check_tasks([args.task])
+    info = _report(args, lambda: run_demo(args.task, Path(args.out), args.seed, Style(args.style)), print_demo,
+                   keys=("task", "success", "steps", "plan", "timings_ms", "report_dir"))
     return 0 if info["success"] else 1
 
 
 def cmd_bench_tasks(args: argparse.Namespace) -> int:
-    from rovid.console import print_json, stdout_to_stderr
     from rovid.demo import print_task_bench, run_task_bench
     from rovid.sketch_synth import Style
 
-    from rovid.tasks import TASKS
-
-    unknown = sorted(set(args.task or ()) - set(TASKS))
-    if unknown:
-        raise DriverError(f"--task: no sim task {unknown}; tasks are {', '.join(TASKS)}")
+    _check_tasks(args.task or [])
     styles = [Style.GEOMETRIC, Style.LOOSE] if args.style == "both" else [Style(args.style)]
-    with stdout_to_stderr():
-        report = run_task_bench(args.trials, styles, args.task or None)
-    if args.json:
-        print_json(report)
-    else:
-        print_task_bench(report)
+    _report(args, lambda: run_task_bench(args.trials, styles, args.task or None), print_task_bench)
     return 0
 
 

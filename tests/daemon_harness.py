@@ -15,7 +15,21 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from rovid.client import ask
 from rovid.zenoh_config import zenoh_config
+
+
+def _raw_query(session: zenoh.Session, key: str, payload: bytes | None, encoding: zenoh.Encoding | None,
+               attachment: bytes, timeout: float) -> zenoh.Sample:
+    kwargs: dict[str, Any] = {"timeout": timeout, "attachment": attachment}
+    if payload is not None:
+        kwargs["payload"] = payload
+    if encoding is not None:
+        kwargs["encoding"] = encoding
+    for reply in session.get(key, **kwargs):
+        if reply.ok is not None:
+            return reply.ok
+    raise TimeoutError(f"no reply to {key}")
 
 
 def free_port() -> int:
@@ -51,18 +65,11 @@ class DaemonProcess:
 
     def query(self, key: str, payload: bytes | None = None, encoding: zenoh.Encoding | None = None,
               attachment: dict[str, Any] | bytes | None = None, timeout: float = 15.0) -> zenoh.Sample:
-        kwargs: dict[str, Any] = {"timeout": timeout}
-        if payload is not None:
-            kwargs["payload"] = payload
-        if encoding is not None:
-            kwargs["encoding"] = encoding
-        if attachment is not None:
-            kwargs["attachment"] = attachment if isinstance(attachment, bytes) else json.dumps(attachment)
-        assert self.session is not None
-        replies = [r.ok for r in self.session.get(f"rovi/sim/{key}", **kwargs) if r.ok is not None]
-        if not replies:
-            raise TimeoutError(f"no reply to rovi/sim/{key}")
-        return replies[0]
+        if self.session is None:
+            raise RuntimeError("the daemon harness is not started")
+        if isinstance(attachment, bytes):  # deliberately malformed attachments go out as they are
+            return _raw_query(self.session, f"rovi/sim/{key}", payload, encoding, attachment, timeout)
+        return ask(self.session, f"rovi/sim/{key}", payload=payload, encoding=encoding, attachment=attachment, timeout=timeout)
 
     def json(self, key: str, **kw: Any) -> dict[str, Any]:
         return json.loads(self.query(key, **kw).payload.to_bytes())

@@ -22,9 +22,9 @@ def sketch() -> bytes:
     return sketch_on_sim()[0]
 
 
-@pytest.fixture
-def dry(tmp_path: Path):
-    d = DaemonProcess(tmp_path, "--skip-motion").start()
+@pytest.fixture(scope="module")
+def dry(tmp_path_factory: pytest.TempPathFactory):
+    d = DaemonProcess(tmp_path_factory.mktemp("dry"), "--skip-motion").start()
     yield d
     d.stop()
 
