@@ -16,12 +16,12 @@ from rovid.backends import build_cell, resolve_config
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--hardware-config", metavar="CELL_TOML", default=None,
+    parser.addoption("--hardware-config", "--cell", dest="hardware_config", metavar="CELL_TOML", default=None,
                      help="run the hardware-marked conformance tests against this real cell")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if config.getoption("--hardware-config"):
+    if config.getoption("hardware_config"):
         return
     skip = pytest.mark.skip(reason="needs a real lab cell: --hardware-config cell.toml")
     for item in items:
@@ -38,7 +38,7 @@ CELL_PARAMS = [
 
 def open_cell(request: pytest.FixtureRequest, which: str) -> Cell:
     if which == "real":
-        config = resolve_config("real", request.config.getoption("--hardware-config"))
+        config = resolve_config("real", request.config.getoption("hardware_config"))
     else:
         config = resolve_config("sim", None, which)
     cell = build_cell(config)
