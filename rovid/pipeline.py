@@ -26,7 +26,7 @@ from rovid.instruction import Instruction, KeypointError
 from rovid.keypoints import KeypointConfig, extract
 from rovid.motion import Segment, Waypoint
 from rovid.planner import Plan, PlanError, Planner, SymbolicPlanner
-from rovid.program import ProgramCall, ProgramError, bind, keypoint_variables
+from rovid.program import BOOK_PARTS, ProgramCall, ProgramError, bind, keypoint_variables, symbol_suffix
 from rovid.safety import JointCheck, SafetyLimits
 from rovid.skills import SkillConfig, SkillError, compile_program
 from rovid.targets import ArrowTargets, CircleTargets, StepTargets, TargetBuilder, TargetError
@@ -273,10 +273,11 @@ def _values(targets: tuple[StepTargets, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for st in targets:
         for j, sym in enumerate(st.symbols, start=1):
-            s = f"{st.step}" if len(st.symbols) == 1 else f"{st.step}_{j}"
+            s = symbol_suffix(st.step, j, len(st.symbols))
             if isinstance(sym, ArrowTargets):
-                out.update({f"tail{s}": sym.tail, f"waypoints{s}": sym.waypoints, f"head{s}": sym.head,
-                            f"starting_point{s}": sym.tail, f"waypoint{s}": sym.waypoints, f"ending_point{s}": sym.head})
+                parts = {"tail": sym.tail, "waypoints": sym.waypoints, "head": sym.head}
+                out.update({f"{part}{s}": value for part, value in parts.items()})
+                out.update({f"{alias}{s}": parts[part] for alias, part in BOOK_PARTS.items()})
             elif isinstance(sym, CircleTargets):
                 out[f"center{s}"] = sym.center
                 if sym.angle is not None:

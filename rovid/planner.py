@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rovid.instruction import Arrow, Circle, Instruction
-from rovid.program import ProgramCall, keypoint_variables, parse_program
+from rovid.program import ProgramCall, keypoint_variables, parse_program, symbol_suffix
 from rovid.targets import ArrowTargets, StepTargets
 
 
@@ -75,9 +75,8 @@ class SymbolicPlanner:
         steps: list[str] = []
         by_step = {t.step: t for t in targets or ()}
         for step in instruction.steps:
-            many = len(step.symbols) > 1
             for j, sym in enumerate(step.symbols, start=1):
-                s = f"{step.step}_{j}" if many else f"{step.step}"
+                s = symbol_suffix(step.step, j, len(step.symbols))
                 lifted = by_step[step.step].symbols[j - 1] if step.step in by_step else None
                 code, goal = self._symbol(sym, s, step.color, lifted)
                 arm = f" with arm {sym.arm}" if sym.arm is not None else ""

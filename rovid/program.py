@@ -68,19 +68,27 @@ class ProgramCall:
         return f"{self.skill}({', '.join(show(a) for a in self.args)})"
 
 
+BOOK_PARTS = {"starting_point": "tail", "waypoint": "waypoints", "ending_point": "head"}  # RoVI Book names
+
+
+def symbol_suffix(step: int, index: int, count: int) -> str:
+    """The variable suffix of symbol ``index`` (1-based) of ``count`` in step ``step``."""
+    return f"{step}" if count == 1 else f"{step}_{index}"
+
+
 def keypoint_variables(instruction: Instruction) -> dict[str, Variable]:
     """Every variable name the sketch defines, aliases included."""
     out: dict[str, Variable] = {}
     for step in instruction.steps:
         for j, sym in enumerate(step.symbols, start=1):
-            s = f"{step.step}" if len(step.symbols) == 1 else f"{step.step}_{j}"
+            s = symbol_suffix(step.step, j, len(step.symbols))
             parts = ([("tail", VarKind.KEYPOINT), ("waypoints", VarKind.PATH), ("head", VarKind.KEYPOINT)]
                      if isinstance(sym, Arrow) else
                      [("center", VarKind.KEYPOINT)] + ([("angle", VarKind.NUMBER)] if sym.rotation is not None else []))
             for part, kind in parts:
                 out[f"{part}{s}"] = Variable(f"{part}{s}", kind, step.step, j, part, sym.arm)
             if isinstance(sym, Arrow):
-                for alias, part in (("starting_point", "tail"), ("waypoint", "waypoints"), ("ending_point", "head")):
+                for alias, part in BOOK_PARTS.items():
                     out[f"{alias}{s}"] = out[f"{part}{s}"]
     return out
 

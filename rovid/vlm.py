@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from rovid.instruction import Arrow, Instruction
 from rovid.planner import Plan, PlanError, SymbolicPlanner
-from rovid.program import ProgramError, keypoint_variables, parse_program
+from rovid.program import ProgramError, keypoint_variables, parse_program, symbol_suffix
 from rovid.skills import SKILLS
 from rovid.targets import StepTargets
 
@@ -143,7 +143,7 @@ def user_prompt(instruction: Instruction) -> str:
     variables = keypoint_variables(instruction)
     for step in instruction.steps:
         for j, sym in enumerate(step.symbols, start=1):
-            s = f"{step.step}" if len(step.symbols) == 1 else f"{step.step}_{j}"
+            s = symbol_suffix(step.step, j, len(step.symbols))
             arm = f", arm {sym.arm}" if sym.arm else ""
             if isinstance(sym, Arrow):
                 lines.append(f"  {step.color} arrow{arm}: tail{s} at ({sym.tail[0]:.0f}, {sym.tail[1]:.0f}), "
