@@ -110,6 +110,7 @@ WEAK_HUE_DEG = 10.0
 WEAK_SATURATION = 0.30
 WEAK_VALUE = 0.45
 WEAK_REACH_PX = 1
+CLOSE_PX = 3  # a frame's masks are closed with a square of this side (JPEG pinholes, stroke notches)
 
 
 @functools.lru_cache(maxsize=8)
@@ -156,7 +157,7 @@ def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
     hue_code = cv2.LUT(hue, hue_lut)
     level = cv2.LUT(sat, sat_lut) & cv2.LUT(val, val_lut)
     reach = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * WEAK_REACH_PX + 1, 2 * WEAK_REACH_PX + 1))
-    kernel = np.ones((3, 3), np.uint8)
+    kernel = np.ones((CLOSE_PX, CLOSE_PX), np.uint8)
     masks = {}
     for e, entry in enumerate(palette.entries):
         cap = 1 << (3 + e)
@@ -206,7 +207,7 @@ def _unknown_strokes_in_frame(rgb: np.ndarray, mask: np.ndarray, palette: Palett
 
 
 def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
-    """Exact ink masks of a sketch layer on transparency: ink is alpha >= 50%, colour per pixel."""
+    """Ink masks of a sketch layer on transparency: ink is alpha >= 50%, colour per pixel."""
     ink = rgba[..., 3] >= 128
     h, w = rgba.shape[:2]
     rgb = np.ascontiguousarray(rgba[..., :3])
@@ -218,7 +219,10 @@ def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
         label[i] = -1 if entry is None else names.index(entry.name)
     per_pixel = np.full((h, w), -2, np.int32)
     per_pixel[ink] = label[inverse.ravel()]
-    masks = {n: (per_pixel == i).astype(np.uint8) for i, n in enumerate(names)}
+    # closed like a frame's masks: the one-pixel notches where a hand's strokes meet (a V's
+    # barb and the shaft) otherwise split the skeleton into spurs
+    close = np.ones((3, 3), np.uint8)
+    masks = {n: cv2.morphologyEx((per_pixel == i).astype(np.uint8), cv2.MORPH_CLOSE, close) for i, n in enumerate(names)}
     warnings = _unknown_ink_warnings((per_pixel == -1).astype(np.uint8), rgb)
     return InkMasks(w, h, masks, warnings)
 
@@ -373,33 +377,50 @@ def _codes(flat: np.ndarray, idx: np.ndarray, offs: np.ndarray) -> np.ndarray:
     return code
 
 
+def _code_kernel() -> np.ndarray:
+    """3x3 weights that turn a 0/1 image into each pixel's neighbour code (bit i = offset i
+    of _offsets: N, NE, E, SE, S, SW, W, NW)."""
+    k = np.zeros((3, 3), np.float32)
+    for bit, (dy, dx) in enumerate(((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))):
+        k[1 + dy, 1 + dx] = 1 << bit
+    return k
+
+
+_CODE_KERNEL = _code_kernel()
+_ZS_LUTS = (_ZS1.astype(np.uint8), _ZS2.astype(np.uint8))
+
+
 def thin(mask: np.ndarray) -> np.ndarray:
     """One-pixel-wide 8-connected skeleton of a 0/1 mask (Zhang-Suen, then corner clean-up).
 
-    The mask must have a zero border of at least one pixel. Vectorised over pixels; each
-    sub-iteration only re-tests pixels whose neighbourhood changed since that sub-iteration
-    last ran (the result is the same as testing them all).
+    The mask must have a zero border of at least one pixel. Each sub-iteration is a few
+    OpenCV calls: neighbour codes by a 3x3 filter, a 256-entry table of the deletable codes,
+    a subtraction; after the first round only the box around the last round's deletions
+    is looked at (thick heads and dots take the most rounds, and they are small).
     """
-    flat = mask.astype(np.uint8).ravel().copy()
+    m = mask.astype(np.uint8)
+    h, w = m.shape
+    box = (0, 0, w, h)  # x0, y0, x1, y1: where pixels may still be deleted this round
+    while True:
+        killed = None  # bounding box of this round's deletions
+        for lut in _ZS_LUTS:
+            x0, y0, x1, y1 = box
+            cx0, cy0, cx1, cy1 = max(0, x0 - 1), max(0, y0 - 1), min(w, x1 + 1), min(h, y1 + 1)
+            window = m[cy0:cy1, cx0:cx1]  # the box and its neighbours, for the codes
+            code = cv2.filter2D(window, cv2.CV_16U, _CODE_KERNEL, borderType=cv2.BORDER_CONSTANT)
+            kill = (cv2.LUT(code.astype(np.uint8), lut) & window)[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+            if cv2.countNonZero(kill):
+                m[y0:y1, x0:x1] -= kill
+                bx, by, bw, bh = cv2.boundingRect(kill)
+                k = (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh)
+                killed = k if killed is None else (min(killed[0], k[0]), min(killed[1], k[1]),
+                                                   max(killed[2], k[2]), max(killed[3], k[3]))
+        if killed is None:
+            break
+        # next round, only pixels next to a deletion (or next to one in its first half) can go
+        box = (max(0, killed[0] - 2), max(0, killed[1] - 2), min(w, killed[2] + 2), min(h, killed[3] + 2))
+    flat = m.ravel()
     offs = _offsets(mask.shape[1])
-    dirty = [flat.astype(bool), flat.astype(bool)]  # per sub-iteration: pixels to re-test
-    changed = True
-    while changed:
-        changed = False
-        for k, lut in enumerate((_ZS1, _ZS2)):
-            cand = np.flatnonzero(dirty[k])
-            dirty[k][cand] = False
-            if len(cand) == 0:
-                continue
-            dead = cand[lut[_codes(flat, cand, offs)]]
-            if len(dead) == 0:
-                continue
-            flat[dead] = 0
-            changed = True
-            near = (dead[:, None] + offs[None, :]).ravel()
-            near = near[flat[near] > 0]
-            dirty[0][near] = True
-            dirty[1][near] = True
     idx = np.flatnonzero(flat)
     for i in idx[_REDUNDANT[_codes(flat, idx, offs)]]:
         code = 0
@@ -486,9 +507,9 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
 
     The thick parts of a component are heads and dots (the ink's own colour) or objects of
     the ink's hue family (a blue bowl under a blue arrow: darker, duller). When the median
-    colour of the thick parts differs from that of the thin strokes, every pixel goes to the
-    nearer of the two colours and the ink's are kept; otherwise the component is returned
-    as it is (the same object).
+    colour of the thick parts differs from that of the stroke centres and is duller, every
+    pixel goes to the nearer of the two colours and the ink's are kept; otherwise the
+    component is returned as it is.
     """
     rho = max(3.0, 2.0 * hw + 1.5)
     core = (dt > rho).astype(np.uint8)
@@ -502,22 +523,38 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     pix = rgb.astype(np.float32)
     ink = np.median(pix[thin], axis=0)
     obj = np.median(pix[core > 0], axis=0)
-    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE:
+    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE or not _duller(obj, ink):
         return comp
     closer = np.sum((pix - ink) ** 2, axis=2) < np.sum((pix - obj) ** 2, axis=2)
     kept = (comp & closer).astype(np.uint8)
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
 
 
-def remove_objects(comp: np.ndarray, dt: np.ndarray, hw: float) -> np.ndarray:
-    """The component without parts far thicker than any head or dot (objects of the ink's hue)."""
-    rho = max(7.0, 3.8 * hw + 1.0)
-    core = (dt > rho).astype(np.uint8)
-    if not core.any():
-        return comp
-    k = int(math.ceil(rho)) + 2
-    thick = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
-    return comp & (1 - thick)
+NOTCH_CLOSE_MIN_HW = 3.0  # components drawn with at least this half-width are closed with a 5x5 square
+INK_MIN_PEAK_VALUE = 0.69  # the brightest stroke centres of real ink reach this HSV value
+
+
+def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float) -> bool:
+    """Whether a component looks like ink rather than part of an object of the ink's hue:
+    inks are bright, so the brightest tenth of its stroke centres (the least blended with
+    the background, even in a 2-px stroke) must reach INK_MIN_PEAK_VALUE; the edge of a
+    blue bowl or the anti-aliased rim of a red can does not."""
+    centres = np.flatnonzero((dt >= min(hw, float(dt.max()))).ravel())
+    if len(centres) == 0:
+        return False
+    value = rgb.reshape(-1, 3)[centres].max(axis=1)
+    k = int(0.9 * (len(value) - 1))
+    return float(np.partition(value, k)[k]) >= INK_MIN_PEAK_VALUE * 255
+
+
+def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
+    """Whether an RGB colour is darker or less saturated than the ink's: objects in room
+    light are; a head seen against the blended edges of a thin shaft is not."""
+    def sv(c: np.ndarray) -> tuple[float, float]:
+        hi, lo = float(c.max()), float(c.min())
+        return (hi - lo) / max(hi, 1.0), hi
+    (s_obj, v_obj), (s_ink, v_ink) = sv(obj), sv(ink)
+    return v_obj < v_ink - 25.0 or s_obj < s_ink - 0.15
 
 
 def build_graph(comp: np.ndarray, hw: float) -> Graph:
@@ -611,19 +648,22 @@ def _trace_chains(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: 
             if len(seq) != k:
                 return None
             start = int(np.argmin(seq))
-            ordered = np.roll(seq, -start)
+            ordered = np.concatenate([seq[start:], seq[:start]])
             node_of[ordered[0]] = len(nodes)
             nodes.append(Node("junction", _xy(ordered[:1], w)[0]))
             edges.append(Edge(len(nodes) - 1, len(nodes) - 1, _xy(np.append(ordered, ordered[0]), w)))
             continue
         if len(ends) > 2:
             return None
-        first = int(np.flatnonzero(np.isin(seq, ends))[0])
-        ordered = np.roll(seq, -first)[:k]
+        at_end = seq == ends[0]
+        if len(ends) > 1:
+            at_end |= seq == ends[1]
+        first = int(np.argmax(at_end))
+        ordered = np.concatenate([seq[first:], seq[:first]])[:k]
         if len(np.unique(ordered)) != k or (k > 1 and (len(ends) != 2 or not is_end[ordered[-1]])):
             return None
         step = np.abs(np.diff(ordered))
-        if k > 1 and not np.all(np.isin(step, np.abs(offs))):
+        if k > 1 and not np.all((step == 1) | (step == w) | (step == w - 1) | (step == w + 1)):
             return None
         na = node_nb[row_of[ordered[0]]]
         na = na[na >= 0]
@@ -851,6 +891,11 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
             hw = stroke_half_width(comp, dt)
     if 2 * hw > config.max_stroke_width_px:
         return parts  # an object of the ink's hue, not a drawn stroke
+    if rgb is not None and not _vivid(comp, rgb, dt, hw):
+        return parts  # the rim or shadow of a dull object of the ink's hue
+    if hw >= NOTCH_CLOSE_MIN_HW:  # a wide pen's notches where strokes meet (a V's barb and the shaft)
+        comp = cv2.morphologyEx(comp, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+        dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
     g = build_graph(comp, hw)
     prune(g)
     _drop_apex_stubs(g)
@@ -866,8 +911,10 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         if not lp.ring:
             parts.circles.append(Circle(tuple(lp.fit.center + offset), lp.fit.radius,
                                         confidence=_circle_confidence(lp.fit)))
-    for head in heads:
-        _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts)
+    demoted: set[int] = set()
+    for head in sorted(heads, key=lambda h: -h.score):
+        if head.node not in demoted:
+            _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts, demoted)
     for i, e in enumerate(g.edges):
         if i not in used and e.length > 0:
             parts.leftovers.append(e.pts + offset)
@@ -952,7 +999,7 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
                 head = _small_filled_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
-        elif len(inc) == 2 and node.kind == "junction":
+        elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind == "end"):
             head = _small_filled_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
@@ -965,7 +1012,8 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
 
 def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
     """A filled triangle too small for its pen to leave a thick blob: its skeleton is a short
-    fork (spokes to the corners) at the end of the shaft. The ink there, with the shaft
+    fork (spokes to the corners) at the end of the shaft, or just the shaft's end when the
+    spokes were pruned. The ink there, with the shaft
     painted out, must be solid and clearly wider than the pen; the tip is the corner of its
     enclosing triangle farthest along the shaft's direction of travel."""
     hw = g.half_width
@@ -978,7 +1026,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     pts = g.edges[shaft].from_node(n)
     forward = -_direction_at(pts, 2 * hw, max(6.0, 3 * hw))
     painted = np.zeros_like(comp)
-    far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 1.2 * size]
+    far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 0.55 * size]  # the shaft beyond the triangle's base
     if len(far) > 1:
         cv2.polylines(painted, [np.round(far - 0.5).astype(np.int32)], False, 1, max(1, int(round(2 * hw + 3))))
     near = np.zeros_like(comp)
@@ -994,12 +1042,23 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     rel = shape - g.nodes[n].xy
     side = np.array([-forward[1], forward[0]])
     width = float(np.ptp(rel @ side))
-    if solidity < 0.8 or width < 2 * hw + 5:
+    # a bare shaft end (no fork left) must be far wider than the pen: a hand's slow stroke
+    # ends are a little wider too
+    if solidity < 0.8 or width < (5 * hw + 2 if not spokes else 2 * hw + 5):
         return None
     _, tri = cv2.minEnclosingTriangle(hull)
-    verts = tri.reshape(-1, 2).astype(np.float64)
-    tip = verts[int(np.argmax((verts - g.nodes[n].xy) @ forward))]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
+    tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
     return _Head(n, shaft, tip, 0.7 * min(1.0, solidity))
+
+
+def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """The corner of a filled head that the arrow points at: far from where the shaft joins
+    and ahead along the shaft's direction of travel (a bent shaft's direction near the head
+    is only roughly the head's, so neither test alone is safe)."""
+    rel = verts - attach
+    return verts[int(np.argmax(np.linalg.norm(rel, axis=1) + rel @ forward))]
 
 
 def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
@@ -1136,10 +1195,16 @@ def _blob_shape(g: Graph, comp: np.ndarray, n: int) -> np.ndarray:
     return np.stack([xs + 0.5, ys + 0.5], axis=1)
 
 
-def _is_round(blob: np.ndarray) -> bool:
-    """Whether a shape (pixel centres) fills most of its enclosing circle: a dot."""
+def _roundness(blob: np.ndarray) -> float:
+    """How much of its enclosing circle a shape (pixel centres) fills: a dot about 0.6-0.9,
+    a filled arrowhead (a narrow triangle) about 0.4-0.5."""
     (_, _), rad = cv2.minEnclosingCircle(blob.astype(np.float32))
-    return len(blob) / (math.pi * (rad + 0.5) ** 2) > 0.68
+    return len(blob) / (math.pi * (rad + 0.5) ** 2)
+
+
+def _is_round(blob: np.ndarray) -> bool:
+    """Whether a shape (pixel centres) is a dot rather than a head."""
+    return _roundness(blob) > 0.68
 
 
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
@@ -1154,17 +1219,17 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         return None  # a tail dot, not a head
     hull = cv2.convexHull(shape.astype(np.float32))
     solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
+    pointed = float(np.clip((0.75 - _roundness(shape)) / 0.25, 0.2, 1.0))  # a roundish dot scores low
     shaft = g.edges[edge].from_node(n)
     attach = shaft[0]
     if solidity >= 0.85:
         _, tri = cv2.minEnclosingTriangle(hull)
         verts = tri.reshape(-1, 2).astype(np.float64)
-        forward = -_direction_at(shaft, 2 * g.half_width, max(6.0, 3 * g.half_width))
-        tip = verts[int(np.argmax((verts - attach) @ forward))]  # the corner the shaft runs at
-        return _Head(n, edge, tip, solidity)
+        tip = _triangle_tip(verts, attach, -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width)))
+        return _Head(n, edge, tip, solidity * pointed)
     forward = _unit(shape.mean(axis=0) - attach)
     far = shape[int(np.argmax(shape @ forward))]
-    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity)
+    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed)
 
 
 def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
@@ -1198,9 +1263,18 @@ def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
     return _Head(n, inc[s], tip, float(np.clip(score, 0.0, 1.0)))
 
 
+HEAD_SCORE_MARGIN = 0.1  # a shaft with heads at both ends keeps the clearly better one
+
+
 def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], used: set[int],
-                 heads: list[_Head], offset: np.ndarray, config: KeypointConfig, parts: _Parts) -> None:
-    """Follow the shaft from the head to the tail and record the arrow."""
+                 heads: list[_Head], offset: np.ndarray, config: KeypointConfig, parts: _Parts,
+                 demoted: set[int]) -> None:
+    """Follow the shaft from the head to the tail and record the arrow.
+
+    Heads are traced best first; when the shaft ends in another, clearly weaker head, that
+    end becomes the tail (its node goes into demoted); heads of similar strength at both ends
+    are an overlap warning.
+    """
     n, e = head.node, head.edge
     chain = [g.edges[e].from_node(n)]
     cur = g.other(e, n)
@@ -1216,7 +1290,11 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         used.add(rest[0])
         chain.append(g.edges[rest[0]].from_node(cur))
         cur = g.other(rest[0], cur)
-    if cur in head_nodes:
+    if cur in head_nodes and cur not in demoted:
+        other = next(h for h in heads if h.node == cur)
+        if head.score >= other.score + HEAD_SCORE_MARGIN:
+            demoted.add(cur)  # the weaker end is the tail (a dot or ring read as a head)
+    if cur in head_nodes and cur not in demoted:
         parts.warnings.append(KeypointWarning(
             "unseparable_overlap", "a shaft has a head at both ends (two arrows drawn into each other?)",
             _region(np.concatenate(chain) + offset, g.half_width)))
