@@ -141,6 +141,7 @@ class ControlLoop:
     # -- loop thread -------------------------------------------------------------------------
     def _run_steps(self, steps: Sequence[MotionStep], error: list[BaseException]) -> None:
         self._raise_priority()
+        step: MotionStep | None = None
         try:
             for step in steps:
                 if self._estop.is_set():
@@ -153,7 +154,8 @@ class ControlLoop:
                     self._follow(step)
         except SafetyViolation as e:
             self._safe_stop()
-            error.append(MotionAborted(str(e), e.limit))
+            during = f" (during {step.label})" if step is not None and step.label else ""
+            error.append(MotionAborted(f"{e}{during}", e.limit))
         except MotionAborted as e:
             self._safe_stop()
             error.append(e)

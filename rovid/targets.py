@@ -15,7 +15,7 @@ counter-clockwise seen from above (about base +z).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -95,13 +95,44 @@ class TargetBuilder:
         if isinstance(symbol, Arrow):
             return ArrowTargets(
                 tail=self.keypoint("tail", symbol.tail, where, grasp=True),  # a drawer handle may not be graspable
-                waypoints=tuple(self.keypoint(f"waypoint_{i + 1}", p, where) for i, p in enumerate(symbol.waypoints)),
+                waypoints=self._shaft(symbol, where),
                 head=self.keypoint("head", symbol.head, where),
                 arm=symbol.arm,
             )
         center = self.keypoint("center", symbol.center, where, grasp=True)
         angle = None if symbol.rotation is None else self.swept_angle(symbol.rotation, center)
         return CircleTargets(center, angle, symbol.arm)
+
+    def _shaft(self, arrow: Arrow, where: str) -> tuple[Keypoint3D, ...]:
+        """The shaft's waypoints, each raised to the highest surface seen along the shaft
+        half-way to its neighbours: thin edges (a drawer's front panel, a handle) between two
+        samples still count."""
+        points = arrow.points
+        out = []
+        for i, p in enumerate(arrow.waypoints, start=1):
+            kp = self.keypoint(f"waypoint_{i}", p, where)
+            ridge = self._highest_between(points[i - 1], points[i], points[i + 1])
+            if ridge > kp.point[2]:
+                kp = replace(kp, point=np.array([kp.point[0], kp.point[1], ridge]))
+            out.append(kp)
+        return tuple(out)
+
+    def _highest_between(self, before: Point, here: Point, after: Point, step_px: float = 2.0) -> float:
+        """Highest base-frame z [m] of the surface along before-here-after, from the midpoints."""
+        a, b, c = (np.asarray(to_view_pixel(q)) for q in (before, here, after))
+        ends = [(a + b) / 2, b, (b + c) / 2]
+        samples = [ends[0]]
+        for p, q in zip(ends[:-1], ends[1:]):
+            n = max(1, int(np.linalg.norm(q - p) / step_px))
+            samples += [p + (q - p) * t for t in np.linspace(0, 1, n + 1)[1:]]
+        uv = np.array([s for s in samples if self.view.contains(*s)])
+        if len(uv) == 0:
+            return -np.inf
+        idx = np.round(uv).astype(int)
+        depth = self.view.depth[idx[:, 1], idx[:, 0]].astype(float)
+        points = self.view.lift_many(uv, depth)
+        z = points[:, 2][np.isfinite(points[:, 2])]
+        return float(z.max()) if len(z) else -np.inf
 
     def keypoint(self, name: str, p: Point, where: str, grasp: bool = False) -> Keypoint3D:
         """The keypoint ``name`` at sketch point ``p``, lifted to the surface under it; with
