@@ -137,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from rovid.keypoints_cli import add_bench_keypoints_parser, add_keypoints_parser, run_bench_keypoints, run_keypoints
 
+    from rovid.bench_api import add_bench_api_parser
+
+    add_bench_api_parser(benches)
     add_keypoints_parser(sub).set_defaults(func=run_keypoints)
     add_bench_keypoints_parser(benches).set_defaults(func=run_bench_keypoints)
     return parser

@@ -109,13 +109,19 @@ class Daemon:
         notify(f"STATUS=cell {self.cell.name}: {len(self.cell.arms)} arm(s), {len(self.cell.cameras)} camera(s)")
         log.info("rovid ready: cell %s, keys %s/**, journal %s", self.cell.name, self.prefix, self.config.journal)
 
-    def serve(self) -> None:
-        """Block until SIGTERM / SIGINT, sending systemd watchdog pings meanwhile."""
+    def install_signal_handlers(self) -> None:
+        """SIGTERM / SIGINT ask for a controlled shutdown."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: self._stop.set())
+
+    def serve(self) -> None:
+        """Block until SIGTERM / SIGINT, sending systemd watchdog pings meanwhile."""
         interval = watchdog_interval() or 1.0
         while not self._stop.wait(interval):
-            if watchdog_interval():
+            dead = [t.name for t in self._threads if not t.is_alive()]
+            if dead:  # no more pings: systemd's watchdog kills and restarts a daemon that cannot run jobs
+                log.error("thread(s) %s died; withholding the systemd watchdog ping", ", ".join(dead))
+            elif watchdog_interval():
                 notify("WATCHDOG=1")
         self.shutdown()
 
@@ -313,6 +319,9 @@ class Daemon:
                          {"timings_ms": {k: round(v, 1) for k, v in result.timings.items()}})
         except ApiError as e:
             self._record(JobEvent(job_id, "failed", reason=f"{e.code}: {e.message}"))
+        except Exception as e:  # the job fails, the worker lives on (a dead worker would leave jobs queued forever)
+            log.exception("job %s failed with an internal error", job_id)
+            self._record(JobEvent(job_id, "failed", reason=f"internal: {type(e).__name__}: {e}"))
         finally:
             with self._running.lock:
                 self._running.job_id = ""
@@ -371,6 +380,7 @@ def _state_json(s: Any) -> dict[str, Any]:
 
 def run_daemon(config: DaemonConfig) -> int:
     daemon = Daemon(config)
+    daemon.install_signal_handlers()  # before start(): a SIGTERM while arms activate still stops cleanly
     try:
         daemon.start()
     except Exception:

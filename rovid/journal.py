@@ -1,7 +1,8 @@
 """The job journal: every job, its payload, plan, events and outcome, in one SQLite file.
 
-Writes are committed before the daemon acknowledges anything (WAL, synchronous=FULL), so a
-job acknowledged as queued survives a SIGKILL. On start-up, a job that was planning or
+Writes are committed before the daemon acknowledges anything (WAL, synchronous=NORMAL:
+durable across a crash or SIGKILL of the process; a power cut may lose the last commits),
+so a job acknowledged as queued survives a SIGKILL. On start-up, a job that was planning or
 executing becomes ``interrupted`` (never resumed on its own); queued jobs stay queued.
 """
 
@@ -82,7 +83,7 @@ class Journal:
         self._lock = threading.Lock()
         with self._lock:
             self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.executescript(SCHEMA)
 
     def close(self) -> None:

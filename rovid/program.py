@@ -24,6 +24,7 @@ from rovid.instruction import Arrow, Instruction
 from rovid.skills import SKILLS, ArgType, SkillCall, SkillError, check_call
 
 MAX_PROGRAM_LINES = 64
+MAX_PROGRAM_CHARS = 8192
 MAX_NUMBER = 10.0  # |literal| bound: metres and radians in a program are small
 
 
@@ -108,10 +109,14 @@ BOOK_ALIASES = {
 
 def parse_program(code: str, variables: dict[str, Variable]) -> list[ProgramCall]:
     """Parse ``code`` into validated calls; ``ProgramError`` on the first bad line."""
+    if len(code) > MAX_PROGRAM_CHARS:
+        raise ProgramError(f"the program is {len(code)} characters; at most {MAX_PROGRAM_CHARS} are accepted")
     try:
         tree = ast.parse(code, mode="exec")
     except SyntaxError as e:
         raise ProgramError(f"line {e.lineno}: `{(e.text or '').strip()}`: not valid call syntax ({e.msg})") from None
+    except (RecursionError, MemoryError, ValueError) as e:  # absurd nesting, NUL bytes, lone surrogates
+        raise ProgramError(f"the program cannot be parsed: {type(e).__name__}") from None
     lines = code.splitlines()
     if len(tree.body) > MAX_PROGRAM_LINES:
         raise ProgramError(f"the program has {len(tree.body)} statements; at most {MAX_PROGRAM_LINES} are accepted")
@@ -172,11 +177,13 @@ def _argument(a: ast.expr, node: ast.AST, text: str, variables: dict[str, Variab
 
 
 def _number(a: ast.expr) -> float | None:
+    """A numeric literal with any number of leading signs, or None."""
+    sign = 1.0
+    while isinstance(a, ast.UnaryOp) and isinstance(a.op, (ast.USub, ast.UAdd)):
+        sign = -sign if isinstance(a.op, ast.USub) else sign
+        a = a.operand
     if isinstance(a, ast.Constant) and isinstance(a.value, (int, float)) and not isinstance(a.value, bool):
-        return float(a.value)
-    if isinstance(a, ast.UnaryOp) and isinstance(a.op, (ast.USub, ast.UAdd)):
-        inner = _number(a.operand)
-        return None if inner is None else (-inner if isinstance(a.op, ast.USub) else inner)
+        return sign * float(a.value)
     return None
 
 

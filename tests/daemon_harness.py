@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
@@ -39,21 +39,28 @@ def free_port() -> int:
 
 
 class DaemonProcess:
-    """``rovid --backend sim`` listening on ``tcp/127.0.0.1:<port>``, journal in ``tmp``."""
+    """``rovid --backend sim`` listening on ``tcp/127.0.0.1:<port>``, journal in ``tmp``.
 
-    def __init__(self, tmp: Path, *extra: str, journal: Path | None = None):
+    ``env``: variables added to the daemon's environment (e.g. ``NOTIFY_SOCKET``);
+    ``client_config``: makes the test session's zenoh config from the daemon's endpoint
+    (default: peer, connect to it, multicast off); ``protocol``: the endpoint's (``tcp``, ``tls``)."""
+
+    def __init__(self, tmp: Path, *extra: str, journal: Path | None = None, env: dict[str, str] | None = None,
+                 client_config: Callable[[str], zenoh.Config] | None = None, protocol: str = "tcp"):
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.journal = journal or tmp / "journal.sqlite"
         self.log = tmp / f"daemon-{self.port}.log"
         self.args = [sys.executable, "-m", "rovid", "--backend", "sim", "--journal", str(self.journal),
                      "--listen", self.endpoint, "--preview-hz", "0", *extra]
+        self.env = {**os.environ, **env} if env else None
+        self.client_config = client_config
         self.proc: subprocess.Popen[bytes] | None = None
         self.session: zenoh.Session | None = None
 
     def start(self, timeout: float = 60.0) -> "DaemonProcess":
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self.log.open("ab"))
-        self.session = zenoh.open(zenoh_config(connect=[self.endpoint]))
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self.log.open("ab"), env=self.env)
+        self.session = zenoh.open(self.client_config(self.endpoint) if self.client_config else zenoh_config(connect=[self.endpoint]))
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

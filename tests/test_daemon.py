@@ -103,8 +103,11 @@ def test_two_clients_at_once_are_both_queued_fifo(dry: DaemonProcess, sketch: by
 
 
 def test_rate_limit_and_cancel_queued(dry: DaemonProcess, sketch: bytes) -> None:
-    codes = [dry.submit(sketch, client="spammer").get("error", {}).get("code", "queued") for _ in range(26)]
-    assert "rate_limited" in codes and codes[0] == "queued"
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(8) as pool:  # 40 at once: well past the burst of 20 whatever the machine's speed
+        codes = list(pool.map(lambda _: dry.submit(sketch, client="spammer").get("error", {}).get("code", "queued"), range(40)))
+    assert "rate_limited" in codes and "queued" in codes
     unknown = dry.json("jobs/nope/cancel")
     assert unknown["error"]["code"] == "unknown_job"
 
