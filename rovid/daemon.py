@@ -35,7 +35,7 @@ from rovid.api import MAX_PAYLOAD, ApiError, RateLimiter, decode_sketch, parse_o
 from rovid.backends import build_cell, resolve_config
 from rovid.journal import Journal
 from rovid.keypoints import extract
-from rovid.instruction import KeypointError
+from rovid.instruction import Instruction, KeypointError
 from rovid.pipeline import JobEvent, Pipeline, PipelineConfig
 from rovid.sd_notify import notify, watchdog_interval
 
@@ -86,6 +86,7 @@ class Daemon:
         self._work = threading.Event()
         self._estop = threading.Event()
         self._running = _Running()
+        self._parsed: dict[str, Instruction] = {}  # instructions parsed at submit, by job id (until the job runs)
         self._threads: list[threading.Thread] = []
 
     # -- life cycle -------------------------------------------------------------------------
@@ -213,12 +214,14 @@ class Daemon:
         encoding = str(query.encoding) if query.encoding is not None else ""
         sketch = decode_sketch(payload, encoding, self.cell.cameras[options.camera].intrinsics, self.config.max_payload)
         try:
-            extract(sketch)
+            instruction = extract(sketch)
         except KeypointError as e:
             raise ApiError("unparsable_sketch", str(e), code_detail=e.code,
                            region=e.region.to_list() if e.region else None) from e
         record, created = self.journal.submit(payload, encoding, options.camera, options.__dict__, options.client, options.request_id)
         if created:
+            with self._running.lock:
+                self._parsed[record.job_id] = instruction  # the job thread need not parse it again
             self._publish(f"{self.prefix}/jobs/{record.job_id}/events", json.dumps(JobEvent(record.job_id, "queued").to_dict()).encode())
             self._work.set()
         return {"job_id": record.job_id, "state": record.state}
@@ -234,6 +237,8 @@ class Daemon:
                     self.pipeline.cancel()
                 return {"job_id": job_id, "state": "cancelling"}
         if record.state == "queued":
+            with self._running.lock:
+                self._parsed.pop(job_id, None)
             self._record(JobEvent(job_id, "cancelled", reason="cancelled by request before it ran"))
             return {"job_id": job_id, "state": "cancelled"}
         raise ApiError("not_cancellable", f"job {job_id} is {record.state}; only queued or running jobs can be cancelled")
@@ -302,15 +307,16 @@ class Daemon:
             return
         with self._running.lock:
             self._running.job_id, self._running.cancel_requested = job_id, False
+            instruction = self._parsed.pop(job_id, None)
         try:
             sketch = decode_sketch(self.journal.payload(job_id), record.encoding, self.cell.cameras[record.camera].intrinsics,
                                    self.config.max_payload)
             if self.config.skip_motion:
-                self._dry_run(job_id, sketch)
+                self._dry_run(job_id, instruction or extract(sketch))
                 return
             self.pipeline.config = PipelineConfig(camera=record.camera)
             self.pipeline.default_arm = record.options.get("arm")
-            result = self.pipeline.run(sketch, job_id=job_id, on_event=self._on_job_event)
+            result = self.pipeline.run(sketch, job_id=job_id, on_event=self._on_job_event, instruction=instruction)
             if self._stop.is_set() and result.state != "succeeded":
                 return  # shutdown() records the job as interrupted
             final = JobEvent(job_id, result.state, reason=result.reason, progress=1.0 if result.success else 0.0,
@@ -331,10 +337,9 @@ class Daemon:
             return  # the worker records the final state once, with the plan
         self._record(event)
 
-    def _dry_run(self, job_id: str, sketch: Any) -> None:
+    def _dry_run(self, job_id: str, instruction: Instruction) -> None:
         t = time.perf_counter()
         self._record(JobEvent(job_id, "planning"))
-        instruction = extract(sketch)
         from rovid.planner import SymbolicPlanner
 
         image = np.zeros((instruction.height, instruction.width, 3), np.uint8)

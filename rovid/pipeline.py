@@ -165,8 +165,9 @@ class Pipeline:
 
     # -- the job ---------------------------------------------------------------------------
     def run(self, sketch: str | Path | np.ndarray | dict[str, Any], view: CameraView | None = None, job_id: str = "",
-            on_event: Callable[[JobEvent], None] | None = None) -> JobResult:
-        """Run one job; never raises for a job problem (the result says what happened)."""
+            on_event: Callable[[JobEvent], None] | None = None, instruction: Instruction | None = None) -> JobResult:
+        """Run one job; never raises for a job problem (the result says what happened).
+        ``instruction`` skips the keypoint stage when the sketch was parsed already."""
         self._cancel.clear()
         result = JobResult(state="planning")
         emit = on_event or (lambda e: None)
@@ -180,7 +181,7 @@ class Pipeline:
 
         emit(JobEvent(job_id, "planning"))
         try:
-            result.instruction = stage("keypoints", lambda: self._keypoints(sketch))
+            result.instruction = instruction or stage("keypoints", lambda: self._keypoints(sketch))
             if view is None:
                 stage("observe", self.observe)
                 view = stage("capture", self.capture)
