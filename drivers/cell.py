@@ -87,6 +87,8 @@ class Cell:
 
     def T_base_camera(self, camera: str, arm: str) -> Pose:
         """Pose of camera ``camera`` in the base frame of ``arm``."""
+        if (camera, arm) in self.config.extrinsics_errors:
+            raise ConfigError(f"cell {self.name}: {self.config.extrinsics_errors[(camera, arm)]}")
         try:
             return self.config.extrinsics[(camera, arm)].copy()
         except KeyError:

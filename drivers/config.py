@@ -14,6 +14,8 @@ Layout::
     [cameras.<name>.extrinsics.<arm>] # T_base_camera: the camera's pose in that arm's base frame
     xyz = [x, y, z]                   # metres
     quat_xyzw = [x, y, z, w]
+    # ... or, instead of xyz / quat_xyzw, the file `rovid calibrate` wrote (relative to this file):
+    file = "calib-top-xarm6.json"     # its camera serial must match the camera's ``serial``
 
 Nothing here opens a device; see ``drivers.cell`` for that.
 """
@@ -21,6 +23,7 @@ Nothing here opens a device; see ``drivers.cell`` for that.
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import sys
 from dataclasses import dataclass, field
@@ -38,6 +41,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_-]{0,31}$")
+CALIBRATION_FORMAT, CALIBRATION_VERSION = "rovid-hand-eye-calibration", 1  # as calibration/result.py writes
 
 
 @dataclass(frozen=True)
@@ -56,7 +60,10 @@ class DeviceSpec:
 
 @dataclass(frozen=True)
 class CellConfig:
-    """A parsed, validated cell. ``extrinsics[(camera, arm)]`` is T_base_camera."""
+    """A parsed, validated cell. ``extrinsics[(camera, arm)]`` is T_base_camera;
+    ``extrinsics_errors[(camera, arm)]`` says why a calibration file named for that pair cannot
+    be used (missing, unreadable, another camera's): ``Cell.T_base_camera`` raises it, so jobs
+    on that camera are refused while ``rovid calibrate`` can still open the cell."""
 
     name: str
     arms: dict[str, DeviceSpec]
@@ -64,12 +71,13 @@ class CellConfig:
     extrinsics: dict[tuple[str, str], Pose]
     sections: dict[str, dict[str, Any]]
     source: str = "<dict>"
+    extrinsics_errors: dict[tuple[str, str], str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _check_name(self.name, "name", self.source)
         if not self.arms and not self.cameras:
             raise ConfigError(f"{self.source}: the cell has no [arms.*] and no [cameras.*] table")
-        for camera, arm in self.extrinsics:
+        for camera, arm in [*self.extrinsics, *self.extrinsics_errors]:
             if arm not in self.arms:
                 raise ConfigError(
                     f"{self.source}: [cameras.{camera}.extrinsics.{arm}] names arm '{arm}', "
@@ -100,12 +108,20 @@ def parse_cell_config(data: dict[str, Any], source: str = "<dict>") -> CellConfi
     arms = _devices(data.pop("arms", {}), "arm", source)
     camera_tables = data.pop("cameras", {})
     extrinsics: dict[tuple[str, str], Pose] = {}
+    extrinsics_errors: dict[tuple[str, str], str] = {}
     if isinstance(camera_tables, dict):
         for cam, table in camera_tables.items():
             if isinstance(table, dict) and "extrinsics" in table:
                 table = dict(table)
                 for arm, pose in _table(table.pop("extrinsics"), f"[cameras.{cam}.extrinsics]", source).items():
-                    extrinsics[(cam, arm)] = parse_pose(pose, f"[cameras.{cam}.extrinsics.{arm}]", source)
+                    where = f"[cameras.{cam}.extrinsics.{arm}]"
+                    if isinstance(pose, dict) and "file" in pose:
+                        try:
+                            extrinsics[(cam, arm)] = load_calibration_pose(pose, where, source, cam, arm, table.get("serial"))
+                        except CalibrationUnusable as e:
+                            extrinsics_errors[(cam, arm)] = str(e)
+                    else:
+                        extrinsics[(cam, arm)] = parse_pose(pose, where, source)
                 camera_tables = {**camera_tables, cam: table}
     cameras = _devices(camera_tables, "camera", source)
     sections = {}
@@ -113,7 +129,48 @@ def parse_cell_config(data: dict[str, Any], source: str = "<dict>") -> CellConfi
         if not isinstance(value, dict):
             raise ConfigError(f"{source}: unknown top-level key '{key}' (expected name, [arms.*], [cameras.*] or a backend section)")
         sections[key] = value
-    return CellConfig(name, arms, cameras, extrinsics, sections, source)
+    return CellConfig(name, arms, cameras, extrinsics, sections, source, extrinsics_errors)
+
+
+class CalibrationUnusable(ConfigError):
+    """A ``file = ...`` extrinsics entry whose file cannot be used (kept in ``extrinsics_errors``)."""
+
+
+def load_calibration_pose(table: dict[str, Any], where: str, source: str, camera: str, arm: str, serial: Any) -> Pose:
+    """T_base_camera from the result file of ``rovid calibrate`` named by ``file`` (relative to
+    the cell file), checked for format, version, arm and the camera's ``serial`` when set."""
+    if set(table) != {"file"} or not isinstance(table["file"], str):
+        raise ConfigError(f"{source}: {where}: give either file = \"calibration.json\" (a string, alone) or xyz and quat_xyzw")
+    path = Path(table["file"]).expanduser()
+    if not path.is_absolute() and not source.startswith("<"):
+        path = Path(source).parent / path
+    redo = f"run `rovid calibrate --camera {camera} --arm {arm} --out {path}`"
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CalibrationUnusable(f"{source}: {where}: camera {camera} is not calibrated: {path} does not exist; {redo}") from None
+    except (OSError, ValueError) as e:
+        raise CalibrationUnusable(f"{source}: {where}: cannot read {path} ({e}); {redo}") from e
+    if not isinstance(doc, dict) or doc.get("format") != CALIBRATION_FORMAT or doc.get("version") != CALIBRATION_VERSION:
+        found = (doc.get("format"), doc.get("version")) if isinstance(doc, dict) else type(doc).__name__
+        raise CalibrationUnusable(f"{source}: {where}: {path} is not a {CALIBRATION_FORMAT} version {CALIBRATION_VERSION} "
+                                  f"file (found {found}); {redo}")
+    file_serial = _field(doc, "camera", "serial")
+    if serial is not None and file_serial != serial:
+        raise CalibrationUnusable(f"{source}: {where}: {path} calibrates camera serial {file_serial!r}, but camera {camera} "
+                                  f"has serial {serial!r} (a swapped camera?); {redo}")
+    file_arm = _field(doc, "arm", "name")
+    if file_arm != arm:
+        raise CalibrationUnusable(f"{source}: {where}: {path} is in the base frame of arm {file_arm!r}, not {arm!r}; {redo}")
+    try:
+        return parse_pose(doc.get("T_base_camera"), f"{path} T_base_camera", source)
+    except ConfigError as e:
+        raise CalibrationUnusable(f"{e}; {redo}") from e
+
+
+def _field(doc: dict[str, Any], table: str, key: str) -> Any:
+    value = doc.get(table)
+    return value.get(key) if isinstance(value, dict) else None
 
 
 def parse_pose(table: Any, where: str, source: str) -> Pose:

@@ -138,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rovid.keypoints_cli import add_bench_keypoints_parser, add_keypoints_parser, run_bench_keypoints, run_keypoints
 
     from rovid.bench_api import add_bench_api_parser
+    from rovid.calibrate_cli import add_calibrate_parser, run_calibrate
+
+    add_calibrate_parser(sub).set_defaults(func=run_calibrate)
 
     add_bench_api_parser(benches)
     add_keypoints_parser(sub).set_defaults(func=run_keypoints)

@@ -69,22 +69,22 @@ class SimArm(Arm):
     def __init__(self, name: str, config: SimArmConfig, world: SimWorld):
         self.config = config
         self.robot: RobotModel = robot_model(config.model)
+        self.urdf = compose_urdf(self.robot)  # a local cache file, not device I/O
+        if config.calibration_board is not None:  # the ChArUco plate `rovid calibrate` puts in the gripper
+            from sim_backends.calib_board import with_board
+
+            self.urdf = with_board(self.urdf, config.calibration_board)
+        self.kinematics = ArmKinematics(self.urdf, self.robot.joints)
         info = ArmInfo(
             model=config.model,
             dof=6,
-            joint_lower=(), joint_upper=(),  # filled from the URDF below
+            joint_lower=tuple(self.kinematics.lower),
+            joint_upper=tuple(self.kinematics.upper),
             max_tcp_speed=config.max_tcp_speed or self.robot.max_tcp_speed,
             max_tcp_rot_speed=config.max_tcp_rot_speed,
             control_rates_hz=tuple(float(r) for r in config.control_rates_hz),
             gripper_max_opening=GRIPPER_MAX_OPENING,
         )
-        self.urdf = compose_urdf(self.robot)
-        if config.calibration_board is not None:
-            from sim_backends.calib_board import with_board
-
-            self.urdf = with_board(self.urdf, config.calibration_board)
-        self.kinematics = ArmKinematics(self.urdf, self.robot.joints)
-        info = ArmInfo(**{**info.__dict__, "joint_lower": tuple(self.kinematics.lower), "joint_upper": tuple(self.kinematics.upper)})
         super().__init__(name, info)
         self.world = world
         self.T_world_base: Pose = make_pose(rpy_to_matrix(config.base_rpy), config.base_xyz)
