@@ -275,7 +275,10 @@ def _drawer_place_setup(env: TaskEnv) -> None:
 
 def _drawer_place_sketch(env: TaskEnv) -> list[list[SymbolSpec]]:
     handle = _drawer_handle(env)
-    inside = handle[:2] + [0.055 + 0.1 - env.notes["distance"], 0.0]  # the drawer's centre once it is open
+    # the middle of the part of the drawer that will stick out of the cabinet once it is open
+    # (the handle bar is 0.055 m before the front panel, the cabinet's front 0.045 m behind it)
+    exposed_front, cabinet_front = handle[0] + 0.055 - env.notes["distance"], handle[0] + 0.045
+    inside = np.array([(exposed_front + cabinet_front) / 2, handle[1]])
     return [[ArrowSpec(env.px(handle), env.px(handle[:2] - [env.notes["distance"], 0]))],
             [ArrowSpec(env.px(env.top("red_cube")), env.px(inside), bend=0.1)]]
 
