@@ -207,15 +207,27 @@ def _unknown_strokes_in_frame(rgb: np.ndarray, mask: np.ndarray, palette: Palett
 
 
 def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
-    """Ink masks of a sketch layer on transparency: ink is alpha >= 50%, colour per pixel."""
-    ink = rgba[..., 3] >= 128
+    """Exact ink masks of a sketch layer on transparency (straight alpha, as PNG stores it).
+
+    The alpha channel says which pixels are ink: those covered at least half as much as the
+    inside of a stroke (the commonest alpha level, so a layer drawn at 40% opacity still
+    counts, and strokes drawn over each other do not raise the bar). Each is classified by
+    its own, un-premultiplied, colour against the palette's hue families; no background is
+    involved.
+    """
+    rgba = np.ascontiguousarray(rgba)
+    alpha = cv2.extractChannel(rgba, 3)
+    hist = cv2.calcHist([alpha], [0], None, [256], [0, 256]).ravel()
+    hist[:16] = 0  # faint anti-aliased rims
+    full = float(np.argmax(hist)) if hist.any() else 255.0
+    ink = alpha >= max(1.0, 0.5 * full)
     h, w = rgba.shape[:2]
-    rgb = np.ascontiguousarray(rgba[..., :3])
-    colours, inverse = np.unique(rgb[ink].reshape(-1, 3), axis=0, return_inverse=True)
+    packed = rgba[ink][:, :3].astype(np.int32) @ np.array([1 << 16, 1 << 8, 1], np.int32)  # one int per colour
+    colours, inverse = np.unique(packed, return_inverse=True)
     label = np.full(len(colours), -1)
     names = [e.name for e in palette.entries]
-    for i, c in enumerate(colours):
-        entry = palette.classify_rgb(tuple(int(v) for v in c))
+    for i, c in enumerate(colours.tolist()):
+        entry = palette.classify_rgb((c >> 16, (c >> 8) & 255, c & 255))
         label[i] = -1 if entry is None else names.index(entry.name)
     per_pixel = np.full((h, w), -2, np.int32)
     per_pixel[ink] = label[inverse.ravel()]
@@ -223,7 +235,8 @@ def masks_from_layer(rgba: np.ndarray, palette: Palette) -> InkMasks:
     # barb and the shaft) otherwise split the skeleton into spurs
     close = np.ones((3, 3), np.uint8)
     masks = {n: cv2.morphologyEx((per_pixel == i).astype(np.uint8), cv2.MORPH_CLOSE, close) for i, n in enumerate(names)}
-    warnings = _unknown_ink_warnings((per_pixel == -1).astype(np.uint8), rgb)
+    unknown = (per_pixel == -1).view(np.uint8)
+    warnings = _unknown_ink_warnings(unknown, rgba[..., :3]) if cv2.countNonZero(unknown) else ()
     return InkMasks(w, h, masks, warnings)
 
 
@@ -300,7 +313,7 @@ def load_masks(source: str | Path | np.ndarray | dict[str, Any], palette: Palett
     img = np.asarray(source)
     if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] not in (3, 4):
         raise ImageFormatError(f"expected an (H, W, 3|4) uint8 RGB(A) image, got {img.shape} {img.dtype}")
-    if img.shape[2] == 4 and np.mean(img[..., 3] < 250) >= 0.1:
+    if img.shape[2] == 4 and np.mean(cv2.extractChannel(np.ascontiguousarray(img), 3) < 250) >= 0.1:
         return masks_from_layer(img, palette)
     return masks_from_rgb(np.ascontiguousarray(img[..., :3]), palette)
 
@@ -502,15 +515,18 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
 INK_OBJECT_RGB_DISTANCE = 55.0  # thin and thick parts further apart than this in RGB are ink and an object
 
 
-def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float) -> np.ndarray:
+def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
+                               max_half_width: float = 9.0) -> np.ndarray:
     """The component without a same-hue object the ink touches or crosses, split off by colour.
 
     The thick parts of a component are heads and dots (the ink's own colour) or objects of
     the ink's hue family (a blue bowl under a blue arrow: darker, duller). When the median
-    colour of the thick parts differs from that of the stroke centres and is duller, every
+    colour of the thick parts differs from that of the stroke centres (or, where those are
+    the object's own edges, from the component's most vivid tenth) and is duller, every
     pixel goes to the nearer of the two colours and the ink's are kept; otherwise the
-    component is returned as it is.
+    component is returned as it is. max_half_width caps hw: a big object swamps its estimate.
     """
+    hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
     rho = max(3.0, 2.0 * hw + 1.5)
     core = (dt > rho).astype(np.uint8)
     if cv2.countNonZero(core) < 12:
@@ -518,11 +534,19 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     k = int(math.ceil(rho)) + 2
     near_core = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
     thin = (comp > 0) & (near_core == 0) & (dt >= hw)  # stroke centres: the least blended ink
-    if np.count_nonzero(thin) < 12:
-        return comp
     pix = rgb.astype(np.float32)
-    ink = np.median(pix[thin], axis=0)
     obj = np.median(pix[core > 0], axis=0)
+    ink = np.median(pix[thin], axis=0) if np.count_nonzero(thin) >= 12 else obj
+    n_core = cv2.countNonZero(core)
+    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE and n_core >= max(150, 0.1 * cv2.countNonZero(comp)):
+        # a bulky core (an object, not a head) whose thin parts may be its own edges and
+        # corners: take the ink's colour from the most vivid (highest-chroma) tenth of the
+        # component's inner pixels instead
+        inner = pix[(comp > 0) & (dt >= 1.5)]
+        chroma = inner.max(axis=1) - inner.min(axis=1)
+        if len(chroma) >= 12:
+            top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
+            ink = np.median(inner[chroma >= top], axis=0)
     if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE or not _duller(obj, ink):
         return comp
     closer = np.sum((pix - ink) ** 2, axis=2) < np.sum((pix - obj) ** 2, axis=2)
@@ -737,6 +761,7 @@ def prune(g: Graph) -> None:
     """Join junctions a few pixels apart, drop short spurs off junctions, then join edges
     through nodes left with two edges."""
     _contract_short_links(g, max(3.0, 2.0 * g.half_width + 1.0))
+    _merge_parallel_edges(g, max(14.0, 8.4 * g.half_width))
     spur = max(2.5, 1.6 * g.half_width)
     for _ in range(2):
         drop = set()
@@ -753,8 +778,10 @@ def prune(g: Graph) -> None:
 def _contract_short_links(g: Graph, limit: float) -> None:
     """A thick stroke's three-way meeting often thins into two junctions joined by a stub."""
     while True:
+        looped = {e.a for e in g.edges if e.a == e.b}
         link = next((i for i, e in enumerate(g.edges) if e.a != e.b and e.length < limit
-                     and g.nodes[e.a].kind != "end" and g.nodes[e.b].kind != "end"), None)
+                     and g.nodes[e.a].kind != "end" and g.nodes[e.b].kind != "end"
+                     and not _blob_and_ring(g, e, looped)), None)
         if link is None:
             return
         keep, gone = g.edges[link].a, g.edges[link].b
@@ -766,6 +793,32 @@ def _contract_short_links(g: Graph, limit: float) -> None:
         for e in g.edges:
             e.a = keep if e.a == gone else e.a
             e.b = keep if e.b == gone else e.b
+
+
+def _blob_and_ring(g: Graph, e: Edge, looped: set[int]) -> bool:
+    """Whether a link joins a blob to a node with a loop of its own: a thick head right in
+    front of a tail ring (a short arrow); joined, the ring would swallow the head."""
+    kinds = (g.nodes[e.a].kind, g.nodes[e.b].kind)
+    return (kinds[0] == "blob" and e.b in looped) or (kinds[1] == "blob" and e.a in looped)
+
+
+def _merge_parallel_edges(g: Graph, limit: float) -> None:
+    """Two short edges between the same two nodes enclose a small hole: a wide pen's barb
+    drawn back along the shaft, or a notch in a thick stroke. Keep the shorter edge."""
+    best: dict[tuple[int, int], int] = {}
+    drop = set()
+    for i, e in enumerate(g.edges):
+        if e.a == e.b or e.length > limit:
+            continue
+        key = (min(e.a, e.b), max(e.a, e.b))
+        if key in best:
+            j = best[key]
+            drop.add(i if e.length >= g.edges[j].length else j)
+            best[key] = j if e.length >= g.edges[j].length else i
+        else:
+            best[key] = i
+    if drop:
+        g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
 
 
 def _merge_pass_through(g: Graph) -> None:
@@ -862,6 +915,7 @@ class _Head:
     edge: int  # the shaft edge leaving the head
     tip: np.ndarray
     score: float
+    roundness: float = 0.0  # of a thick head's shape (see _roundness); 0 for open heads
 
 
 @dataclass
@@ -873,18 +927,19 @@ class _Loop:
 
 
 def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig,
-                    rgb: np.ndarray | None = None) -> _Parts:
+                    rgb: np.ndarray | None = None, others: np.ndarray | None = None) -> _Parts:
     """Arrows, circles and leftovers of one ink component (crop with a zero border, offset = crop origin).
 
     rgb is the camera frame under the crop (same shape), for raster input only: objects of
-    the ink's hue merged with the strokes are then split off by colour. Exact input (a layer
-    or vector strokes) holds nothing but ink.
+    the ink's hue merged with the strokes are then split off by colour, and what is left is
+    dropped when it is only another colour's fringe (others: the other colours' ink masks,
+    same crop). Exact input (a layer or vector strokes) holds nothing but ink.
     """
     dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
     hw = stroke_half_width(comp, dt)
     parts = _Parts()
     if rgb is not None:
-        split = separate_objects_by_colour(comp, rgb, dt, hw)
+        split = separate_objects_by_colour(comp, rgb, dt, hw, config.max_stroke_width_px / 2)
         if split is not comp:
             comp = split
             dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
@@ -893,6 +948,8 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # an object of the ink's hue, not a drawn stroke
     if rgb is not None and not _vivid(comp, rgb, dt, hw):
         return parts  # the rim or shadow of a dull object of the ink's hue
+    if rgb is not None and others is not None and _is_fringe(comp, others, rgb):
+        return parts  # another colour's ink blended with a background of this hue
     if hw >= NOTCH_CLOSE_MIN_HW:  # a wide pen's notches where strokes meet (a V's barb and the shaft)
         comp = cv2.morphologyEx(comp, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
         dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
@@ -999,7 +1056,8 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
                 head = _small_filled_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
-        elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind == "end"):
+        elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind != "blob"):
+            # (a junction left with one edge: its spokes to a small triangle's corners were pruned)
             head = _small_filled_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
@@ -1042,15 +1100,20 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     rel = shape - g.nodes[n].xy
     side = np.array([-forward[1], forward[0]])
     width = float(np.ptp(rel @ side))
-    # a bare shaft end (no fork left) must be far wider than the pen: a hand's slow stroke
-    # ends are a little wider too
-    if solidity < 0.8 or width < (5 * hw + 2 if not spokes else 2 * hw + 5):
+    # a bare shaft end (no fork left) must be far wider than the pen, a hand's slow stroke
+    # ends being a little wider too; a solid one (a small triangle whose corners JPEG or a
+    # pale background thinned) a little less so, and it scores lower: a tail dot at the
+    # other end must not tie with it
+    forked = bool(spokes) or g.nodes[n].kind == "junction"  # a junction left alone had spokes, pruned
+    bare = 4 * hw + 2 if solidity >= 0.85 else 5 * hw + 2
+    if solidity < 0.8 or width < (bare if not forked else 2 * hw + 5):
         return None
+    score = 0.7 if forked or width >= 5 * hw + 2 else 0.5
     _, tri = cv2.minEnclosingTriangle(hull)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
-    return _Head(n, shaft, tip, 0.7 * min(1.0, solidity))
+    return _Head(n, shaft, tip, score * min(1.0, solidity))
 
 
 def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) -> np.ndarray:
@@ -1110,7 +1173,8 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     hw = g.half_width
     size = max(14.0, 8.4 * hw)  # the synthesiser's and a hand's typical head length for this pen
     span = max(5.0, 3.0 * hw)
-    taken = {h.edge for h in heads} | used
+    head_nodes = {h.node for h in heads}
+    taken = {h.edge for h in heads} | used | {i for i, e in enumerate(g.edges) if e.a in head_nodes or e.b in head_nodes}
     out = []
     for i in range(len(g.edges)):
         e = g.edges[i]
@@ -1146,8 +1210,11 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
             other = g.other(i, end)
             g.nodes.append(Node("junction", apex.copy()))
             apex_node = len(g.nodes) - 1
-            g.edges[i] = Edge(end, apex_node, pts[:k + 1])  # the barb
-            g.edges.append(Edge(apex_node, other, pts[k:]))  # the shaft
+            barb, rest = (end, pts[:k + 1]), (other, pts[k:])
+            if g.nodes[other].kind == "end" and s[k] > s[-1] - s[k]:
+                barb, rest = rest, barb  # a one-edge arrow: the shorter side of the corner is the barb
+            g.edges[i] = Edge(barb[0], apex_node, barb[1] if barb[0] == end else barb[1][::-1])
+            g.edges.append(Edge(apex_node, rest[0], rest[1] if rest[0] == other else rest[1][::-1]))  # the shaft
             used.add(i)
             out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
             break
@@ -1159,9 +1226,15 @@ def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
 
     The tip is the ink farthest along the shaft's direction of travel, less the half-width.
     """
-    shaft = max(inc, key=lambda i: g.edges[i].length)
+    onward = [i for i in inc if g.nodes[g.other(i, n)].kind != "end"]  # to a tail ring or on along the shaft
+    if len(onward) > 1:
+        return None
+    shaft = onward[0] if onward else max(inc, key=lambda i: g.edges[i].length)
     barbs = [i for i in inc if i != shaft]
-    if any(g.nodes[g.other(i, n)].kind != "end" or g.edges[i].length > 0.8 * g.edges[shaft].length for i in barbs):
+    # barbs are shorter than the shaft; when the shaft runs on into a ring or further strokes
+    # its own edge may be short, but a barb is never longer than a head
+    longest = 0.8 * g.edges[shaft].length if not onward else max(0.8 * g.edges[shaft].length, 14.0, 8.4 * g.half_width)
+    if any(g.edges[i].length > longest for i in barbs):
         return None
     forward = -_direction_at(g.edges[shaft].from_node(n), 2 * g.half_width, max(6.0, 3 * g.half_width))
     ink = np.concatenate([g.nodes[n].blob] + [g.edges[i].pts for i in barbs])
@@ -1202,9 +1275,33 @@ def _roundness(blob: np.ndarray) -> float:
     return len(blob) / (math.pi * (rad + 0.5) ** 2)
 
 
+def _ring_at(comp: np.ndarray, shape: np.ndarray, pad: float, min_area: int = 4) -> bool:
+    """Whether the ink around a thick shape (pixel centres) encloses a hole of at least
+    min_area pixels within the shape's own box: a tail ring drawn so thick for its size
+    that it reads as a blob (a filled head has none; a ring beside it is not inside it)."""
+    lo, hi = np.floor(shape.min(axis=0)).astype(int), np.ceil(shape.max(axis=0)).astype(int)
+    x0, y0 = np.maximum(0, lo - int(math.ceil(pad)))
+    x1, y1 = hi + int(math.ceil(pad))
+    box = comp[y0:y1 + 1, x0:x1 + 1]
+    contours, hierarchy = cv2.findContours(box, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return False
+    for c, (_, _, _, parent) in zip(contours, hierarchy[0]):
+        if parent < 0 or cv2.contourArea(c) < min_area:
+            continue
+        cx, cy = c[:, 0, :].mean(axis=0) + (x0, y0)
+        if lo[0] - 1 <= cx <= hi[0] + 1 and lo[1] - 1 <= cy <= hi[1] + 1:
+            return True
+    return False
+
+
 def _is_round(blob: np.ndarray) -> bool:
     """Whether a shape (pixel centres) is a dot rather than a head."""
     return _roundness(blob) > 0.68
+
+
+HEAD_MIN_ASPECT = 0.5  # a filled head's width across the shaft, at least this fraction of its length
+THICK_STROKE_SCORE = 0.4  # the score factor of a filled "head" narrower than that
 
 
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
@@ -1215,8 +1312,8 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     pen's half-width.
     """
     shape = _blob_shape(g, comp, n)
-    if _is_round(shape):
-        return None  # a tail dot, not a head
+    if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
+        return None  # a tail dot or a thick tail ring, not a head
     hull = cv2.convexHull(shape.astype(np.float32))
     solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
     pointed = float(np.clip((0.75 - _roundness(shape)) / 0.25, 0.2, 1.0))  # a roundish dot scores low
@@ -1225,11 +1322,16 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     if solidity >= 0.85:
         _, tri = cv2.minEnclosingTriangle(hull)
         verts = tri.reshape(-1, 2).astype(np.float64)
-        tip = _triangle_tip(verts, attach, -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width)))
-        return _Head(n, edge, tip, solidity * pointed)
+        forward = -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width))
+        tip = _triangle_tip(verts, attach, forward)
+        # a filled head is about as wide across the shaft as it is long; a stretch of stroke
+        # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
+        along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))
+        narrow = THICK_STROKE_SCORE if across < HEAD_MIN_ASPECT * along else 1.0
+        return _Head(n, edge, tip, solidity * pointed * narrow, _roundness(shape))
     forward = _unit(shape.mean(axis=0) - attach)
     far = shape[int(np.argmax(shape @ forward))]
-    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed)
+    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed, _roundness(shape))
 
 
 def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
@@ -1264,6 +1366,8 @@ def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
 
 
 HEAD_SCORE_MARGIN = 0.1  # a shaft with heads at both ends keeps the clearly better one
+HEAD_ROUNDNESS_MARGIN = 0.15  # ... or, scores being close, the clearly less round one
+DOT_MIN_ROUNDNESS = 0.5  # ... when the rounder one is round enough to be a hand's tail dot
 
 
 def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], used: set[int],
@@ -1279,6 +1383,7 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     chain = [g.edges[e].from_node(n)]
     cur = g.other(e, n)
     head_nodes = {h.node for h in heads}
+    walked = []
     while True:
         loop = next((lp for lp in loops if cur in lp.nodes), None)
         rest = [i for i in g.incident(cur) if i not in used]
@@ -1288,12 +1393,21 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
             parts.warnings.append(_overlap_warning(g, cur, offset, comp))
             return
         used.add(rest[0])
+        walked.append(rest[0])
         chain.append(g.edges[rest[0]].from_node(cur))
         cur = g.other(rest[0], cur)
     if cur in head_nodes and cur not in demoted:
         other = next(h for h in heads if h.node == cur)
         if head.score >= other.score + HEAD_SCORE_MARGIN:
             demoted.add(cur)  # the weaker end is the tail (a dot or ring read as a head)
+        elif other.roundness >= max(DOT_MIN_ROUNDNESS, head.roundness + HEAD_ROUNDNESS_MARGIN):
+            demoted.add(cur)  # heads of similar strength: the clearly rounder is a tail dot
+        elif head.roundness >= max(DOT_MIN_ROUNDNESS, other.roundness + HEAD_ROUNDNESS_MARGIN):
+            demoted.add(n)  # this end is the tail dot: trace the arrow from the other end
+            used.difference_update(walked)
+            _trace_arrow(g, comp, other, loops, used, heads, offset, config, parts, demoted)
+            demoted.add(other.node)  # traced: not again
+            return
     if cur in head_nodes and cur not in demoted:
         parts.warnings.append(KeypointWarning(
             "unseparable_overlap", "a shaft has a head at both ends (two arrows drawn into each other?)",
@@ -1369,8 +1483,36 @@ def ink_components(mask: np.ndarray, min_area: int, border: int = 3):
         yield x, y, w, h, cv2.copyMakeBorder(comp, border, border, border, border, cv2.BORDER_CONSTANT, value=0)
 
 
+FRINGE_REACH_PX = 2  # how close to another colour's ink a thin mark must lie to be its JPEG fringe
+FRINGE_MIN_FRACTION = 0.8  # ... and how much of it
+
+
+FRINGE_CHROMA_MARGIN = 20.0  # ... while duller (8-bit chroma) than that ink
+
+
+def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
+    """Whether a component hugs another colour's ink along most of its pixels and is duller
+    than it: the blend of that ink with a background of this colour's hue (a green ring's
+    rim over a dark blue object reads as cyan), not a stroke of its own. comp, others (the
+    other colours' masks) and rgb are the same crop."""
+    if not cv2.countNonZero(others):
+        return False
+    k = 2 * FRINGE_REACH_PX + 1
+    kernel = np.ones((k, k), np.uint8)
+    n = cv2.countNonZero(comp)
+    if n == 0 or cv2.countNonZero(comp & cv2.dilate(others, kernel)) < FRINGE_MIN_FRACTION * n:
+        return False
+    hugged = (others & cv2.dilate(comp, kernel)) > 0
+    pix = rgb.astype(np.int16)
+    chroma = pix.max(axis=2) - pix.min(axis=2)
+    return float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN
+
+
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
-                  rgb: np.ndarray | None = None) -> tuple[list[Symbol], list[KeypointWarning]]:
+                  rgb: np.ndarray | None = None, others: np.ndarray | None = None
+                  ) -> tuple[list[Symbol], list[KeypointWarning]]:
+    """Symbols of one colour's ink mask. For a camera frame, rgb is the frame and others the
+    union of the other colours' masks (to drop colour fringes along their strokes)."""
     arrows: list[tuple[Arrow, np.ndarray]] = []
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
@@ -1381,7 +1523,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
             small.append((region, comp))
             continue
         crop = None if rgb is None else cv2.copyMakeBorder(rgb[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
-        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop)
+        near = None if others is None else cv2.copyMakeBorder(others[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
+        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near)
         arrows += parts.arrows
         circles += parts.circles
         warnings += parts.warnings
@@ -1423,17 +1566,59 @@ def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circ
     return circ + symbols
 
 
-def _arm_digit(small: list[tuple[Region, np.ndarray]], symbols: list[Symbol]) -> int | None:
-    """The arm number written beside the step's symbols: 1 (a narrow stroke) or 2 (wider)."""
+def _arm_digit(small: list[tuple[Region, np.ndarray | None]], symbols: list[Symbol]) -> int | None:
+    """The arm number written beside the step's symbols: the first small mark that looks like
+    a pen-drawn 1 or 2 (see digit_shape). comp None means the mark is known to be one pen
+    stroke (vector input) and only its box is judged."""
     if not symbols:
         return None
     for region, comp in small:
-        h = region.y1 - region.y0
-        if h < 10:
-            continue
-        ratio = (region.x1 - region.x0) / h
-        return 1 if ratio < 0.5 else 2
+        digit = _digit_from_box(region) if comp is None else digit_shape(comp)
+        if digit is not None:
+            return digit
     return None
+
+
+def _digit_from_box(region: Region) -> int | None:
+    h = region.y1 - region.y0
+    if h < 10:
+        return None
+    return 1 if (region.x1 - region.x0) / h < 0.5 else 2
+
+
+DIGIT_MAX_PEN_FRACTION = 0.42  # a written digit's pen (as the mask shows it) is at most this fraction of its height
+DIGIT_MAX_PEN_PX = 10.0
+
+
+def digit_shape(comp: np.ndarray) -> int | None:
+    """1 or 2 when a small ink component (0/1 crop with a zero border) looks like a pen-drawn
+    digit, else None.
+
+    A written digit is one thin open stroke of even width: its pen is narrow for its height,
+    it encloses no hole, and its ink is its skeleton's length times the pen's width. A "1" is
+    a narrow upright stroke (perhaps with a flag), a "2" is wider and about twice its height
+    long (its skeleton, counted in pixels, is shorter on diagonals). A filled blob (a box-shaped object of the ink's hue) is none of this.
+    """
+    ys, xs = np.nonzero(comp)
+    if len(xs) == 0:
+        return None
+    w, h = int(np.ptp(xs)) + 1, int(np.ptp(ys)) + 1
+    if h < 10:
+        return None
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+    pen = 2.0 * float(dt.max())
+    if pen > min(DIGIT_MAX_PEN_PX, max(4.0, DIGIT_MAX_PEN_FRACTION * h)):
+        return None  # too thick for its size: a filled blob
+    contours, hierarchy = cv2.findContours(comp, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is not None and np.any(hierarchy[0][:, 3] >= 0):
+        return None  # encloses a hole: a ring or an outline, not a 1 or a 2
+    length = float(cv2.countNonZero(thin(comp))) + pen  # thinning eats half a pen at each end
+    if length < 0.9 * h or not 0.35 <= len(xs) / (length * max(pen, 1.0)) <= 2.0:
+        return None
+    aspect = w / h
+    if aspect < 0.5:
+        return 1
+    return 2 if aspect <= 1.3 and length >= 1.35 * h else None
 
 
 def _with_arm(s: Symbol, arm: int) -> Symbol:
@@ -1604,7 +1789,11 @@ def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointCo
     warnings = list(ink.warnings)
     for entry in sorted(config.palette.entries, key=lambda e: e.step):
         direct = None if ink.strokes is None else parse_strokes(ink.strokes[entry.name], config)
-        symbols, warns = direct if direct is not None else _parse_colour(ink.masks[entry.name], entry, config, ink.rgb)
+        others = None
+        if ink.rgb is not None:
+            rest = [m for name, m in ink.masks.items() if name != entry.name]
+            others = functools.reduce(cv2.bitwise_or, rest) if rest else None
+        symbols, warns = direct if direct is not None else _parse_colour(ink.masks[entry.name], entry, config, ink.rgb, others)
         warnings += warns
         if symbols:
             steps.append(Step(entry.step, entry.name, tuple(symbols)))

@@ -4,7 +4,8 @@ Each case draws a random 1-3 step instruction (sketch_synth.random_steps) in one
 background (real robot frames from ../shared/real_scenes, procedural clutter, or any other
 BackgroundSource such as sim renders), at a random stroke width (2-14 px), opacity and JPEG
 quality (70-95, or PNG), mostly at 640x480 and otherwise at 320x180..1280x720; extraction
-runs on the composited RGB image, the hard input form. Distances are in pixels.
+runs on the composited RGB image, the hard input form, unless another form is asked for: the
+RGBA sketch layer alone, or the vector strokes. Distances are in pixels.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from rovid.sketch_synth import (
 
 MATCH_PX = 50.0  # a keypoint within this distance of the truth counts as found (mAP@50px)
 OTHER_SIZES = ((320, 180), (960, 540), (1280, 720))
+FORMS = ("frame", "layer", "vector")  # camera frame with the sketch on it; RGBA layer alone; tablet strokes
 
 
 def default_backgrounds() -> tuple[list[BackgroundSource], str]:
@@ -219,10 +221,13 @@ def _mean(v: list[float]) -> float | None:
 
 
 def run_bench(n: int = 60, seed: int = 0, backgrounds: Sequence[BackgroundSource] | None = None,
-              config: KeypointConfig = KeypointConfig()) -> dict[str, Any]:
-    """Score n cases per style; latency is over the 640x480 cases, one OpenCV thread."""
+              config: KeypointConfig = KeypointConfig(), form: str = "frame") -> dict[str, Any]:
+    """Score n cases per style in one input form (see FORMS); latency is over the 640x480
+    cases, one OpenCV thread."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {FORMS}, got {form!r}")
     note = "caller-supplied backgrounds"
     if backgrounds is None:
         backgrounds, note = default_backgrounds()
@@ -235,9 +240,10 @@ def run_bench(n: int = 60, seed: int = 0, backgrounds: Sequence[BackgroundSource
             tally = _Tally.new()
             for i in range(n):
                 case = make_case(i, style, backgrounds, seed)
+                source = {"frame": case.image, "layer": case.layer}.get(form) if form != "vector" else case.vector_json()
                 start = time.perf_counter()
                 try:
-                    pred: Instruction | None = extract(case.image, config)
+                    pred: Instruction | None = extract(source, config)
                 except KeypointError:
                     pred = None
                 elapsed = (time.perf_counter() - start) * 1000.0
@@ -251,4 +257,5 @@ def run_bench(n: int = 60, seed: int = 0, backgrounds: Sequence[BackgroundSource
                             "p95": round(float(np.percentile(latencies, 95)), 2)} if latencies else None
     result["backgrounds"] = note
     result["seed"] = seed
+    result["form"] = form
     return result

@@ -12,7 +12,7 @@ import numpy as np
 
 from rovid.instruction import Arrow, Circle, Instruction, KeypointError
 from rovid.keypoints import KeypointConfig, extract, load_masks
-from rovid.keypoints_bench import run_bench
+from rovid.keypoints_bench import FORMS, run_bench
 
 
 def add_keypoints_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -125,6 +125,9 @@ def add_bench_keypoints_parser(subparsers: argparse._SubParsersAction) -> argpar
     p = subparsers.add_parser("keypoints", help="benchmark keypoint extraction on seeded synthetic sketches")
     p.add_argument("--n", type=int, default=60, help="images per style (default 60)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fixed set (default 0)")
+    p.add_argument("--form", choices=FORMS, default="frame",
+                   help="input form: the camera frame with the sketch on it (default), the RGBA sketch layer alone, "
+                        "or the vector strokes")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     return p
 
@@ -133,7 +136,7 @@ def run_bench_keypoints(args: argparse.Namespace) -> int:
     if args.n < 1:
         print(f"error: --n must be >= 1, got {args.n}", file=sys.stderr)
         return 2
-    result = run_bench(args.n, args.seed)
+    result = run_bench(args.n, args.seed, form=args.form)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -144,7 +147,7 @@ def run_bench_keypoints(args: argparse.Namespace) -> int:
         print(f"{k:<22}{_cell(result['geometric'][k]):>12}{_cell(result['loose'][k]):>12}")
     lat = result["latency_ms"]
     print(f"latency per 640x480 image, one core: p50 {lat['p50']} ms, p95 {lat['p95']} ms")
-    print(f"backgrounds: {result['backgrounds']}; {args.n} images per style, seed {args.seed}")
+    print(f"backgrounds: {result['backgrounds']}; {args.n} images per style, seed {args.seed}, form {args.form}")
     return 0
 
 

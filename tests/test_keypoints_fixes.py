@@ -1,0 +1,162 @@
+"""Keypoint fixes for known failure cases: digits only when pen-drawn, short thick arrows with a
+tail ring, a V whose barb runs back along the shaft, exact sketch layers at any opacity, and the
+benchmark's input forms."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import rovid.keypoints as kp
+from rovid.instruction import Arrow, Circle
+from rovid.keypoints_bench import FORMS, _items, _match, make_case, run_bench
+from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, draw_sketch
+
+GREEN_BOX = (51, 179, 64)  # a SIMPLER-style green box, inside the green ink's hue family
+
+
+def _grey(w: int = 640, h: int = 480) -> np.ndarray:
+    return np.full((h, w, 3), 200, np.uint8)
+
+
+@pytest.mark.parametrize("shape", ["square", "tall", "disk"])
+@pytest.mark.parametrize("size", [15, 20, 25])
+def test_filled_same_hue_blob_beside_a_circle_is_not_an_arm_digit(shape: str, size: int) -> None:
+    bg = _grey()
+    if shape == "square":
+        cv2.rectangle(bg, (200, 150), (200 + size, 150 + size), GREEN_BOX, -1)
+    elif shape == "tall":
+        cv2.rectangle(bg, (200, 150), (200 + int(0.6 * size), 150 + size), GREEN_BOX, -1)
+    else:
+        cv2.circle(bg, (210, 160), size // 2, GREEN_BOX, -1)
+    sk = draw_sketch(bg, [[CircleSpec((300.0, 240.0), 50.0)]], DrawOptions(stroke_width_px=4.0), seed=1, jpeg_quality=85)
+    (circle,) = kp.extract(sk.image).steps[0].symbols
+    assert isinstance(circle, Circle) and circle.arm is None
+
+
+@pytest.mark.parametrize("arm", [1, 2])
+@pytest.mark.parametrize("width", [2.0, 6.0, 14.0])
+def test_pen_drawn_digit_still_names_the_arm(arm: int, width: float) -> None:
+    bg = _grey()
+    cv2.rectangle(bg, (560, 60), (580, 80), GREEN_BOX, -1)  # a filled blob elsewhere does not get in the way
+    steps = [[CircleSpec((300.0, 240.0), 50.0, arm=arm)], [ArrowSpec((100.0, 400.0), (500.0, 420.0), arm=arm)]]
+    sk = draw_sketch(bg, steps, DrawOptions(style=Style.GEOMETRIC, stroke_width_px=width), seed=int(width), jpeg_quality=80)
+    ins = kp.extract(sk.image)
+    assert [s.arm for st in ins.steps for s in st.symbols] == [arm, arm]
+
+
+def test_digit_shape_rejects_filled_and_holed_marks() -> None:
+    def crop(draw) -> np.ndarray:
+        m = np.zeros((40, 40), np.uint8)
+        draw(m)
+        return m
+    assert kp.digit_shape(crop(lambda m: cv2.rectangle(m, (10, 8), (30, 30), 1, -1))) is None
+    assert kp.digit_shape(crop(lambda m: cv2.circle(m, (20, 20), 10, 1, 2))) is None  # a ring: a hole
+    assert kp.digit_shape(crop(lambda m: cv2.line(m, (20, 8), (20, 30), 1, 2))) == 1
+
+
+def test_short_thick_arrow_with_tail_ring_keeps_its_head() -> None:
+    """Benchmark case 11 (seed 0, geometric): a 13-px pen on a 320x180 image, the head's blob
+    right against the tail ring; both backgrounds are clutter so the case draws as in the bench."""
+    sk = make_case(11, Style.GEOMETRIC, [ProceduralClutter(), ProceduralClutter()], seed=0)
+    assert sk.image.shape[:2] == (180, 320)
+    (arrow,) = kp.extract(sk.image).steps[0].symbols
+    truth = sk.truth.steps[0].symbols[0]
+    assert isinstance(arrow, Arrow)
+    assert np.hypot(*np.subtract(arrow.head, truth.head)) < 6.0
+    assert np.hypot(*np.subtract(arrow.tail, truth.tail)) < 6.0
+
+
+def _corner_v(hole: bool) -> np.ndarray:
+    """A wide pen's arrow as a hand draws it: shaft from a tail ring up to the apex, one barb
+    out sideways, the other drawn back down along the shaft (leaving a slit when hole)."""
+    m = np.zeros((200, 160), np.uint8)
+    pen = 13
+    cv2.circle(m, (80, 170), 14, 1, pen // 2)
+    cv2.line(m, (80, 156), (80, 40), 1, pen)
+    cv2.line(m, (80, 40), (125, 62), 1, pen)
+    cv2.line(m, (80, 40), (92 if hole else 86, 90), 1, pen)
+    if hole:
+        cv2.line(m, (86, 58), (86, 70), 0, 2)
+    return m
+
+
+@pytest.mark.parametrize("hole", [False, True])
+def test_v_with_barb_merged_into_shaft_is_an_arrow(hole: bool) -> None:
+    m = _corner_v(hole)
+    masks = kp.InkMasks(160, 200, {"green": m, "blue": np.zeros_like(m), "pink": np.zeros_like(m)})
+    symbols, warnings = kp._parse_colour(masks.masks["green"], kp.DEFAULT_PALETTE.entry("green"), kp.KeypointConfig())
+    arrows = [s for s in symbols if isinstance(s, Arrow)]
+    assert len(arrows) == 1, (symbols, warnings)
+    assert arrows[0].head[1] < 50 and abs(arrows[0].tail[1] - 170) < 8
+
+
+@pytest.mark.parametrize("opacity", [0.4, 1.0])
+def test_sketch_layer_is_read_from_alpha_at_any_opacity(opacity: float) -> None:
+    steps = [[ArrowSpec((80.0, 400.0), (520.0, 120.0), bend=0.2, tail_marker="ring")], [CircleSpec((450.0, 330.0), 50.0)]]
+    sk = draw_sketch(_grey(), steps, DrawOptions(style=Style.GEOMETRIC, stroke_width_px=5.0, opacity=opacity), seed=4)
+    ink = kp.load_masks(sk.layer)
+    assert ink.rgb is None  # exact input: no background to separate from
+    alpha = sk.layer[..., 3]
+    union = ink.masks["green"] | ink.masks["blue"] | ink.masks["pink"]
+    assert union[alpha >= 0.6 * opacity * 255].all() and not union[alpha == 0].any()
+    ins = kp.extract(sk.layer)
+    assert [s.step for s in ins.steps] == [1, 2]
+    arrow = ins.steps[0].symbols[0]
+    assert np.hypot(*np.subtract(arrow.head, sk.truth.steps[0].symbols[0].head)) < 4.0
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_bench_runs_each_input_form(form: str) -> None:
+    result = run_bench(2, seed=0, backgrounds=[ProceduralClutter()], form=form)
+    assert result["form"] == form
+    assert result["geometric"]["n_images"] == 2 and result["loose"]["map50"] is not None
+
+
+def test_bench_refuses_an_unknown_form() -> None:
+    with pytest.raises(ValueError, match="form"):
+        run_bench(1, form="hologram")
+
+
+# Benchmark cases (seed, style, index) that used to fail, all on procedural clutter (odd
+# indices alternate onto it, so two clutter sources draw them exactly as the bench does):
+# a corner head found on a V's barb, a V closed into a blob whose barb encloses a hole, a
+# tail dot read as a second head (overlap), a mid-shaft thick spot read as a head, circles
+# swallowed by a same-hue object, a thick head against a tail ring, a slow thick tail end
+# scored above the real head, a green ring's cyan JPEG fringe over a dark blue object read
+# as a blue arrow.
+FIXED_CASES = [(0, "loose", 25), (1, "loose", 7), (0, "loose", 53), (0, "loose", 59), (1, "loose", 35),
+               (1, "loose", 17), (0, "loose", 47), (1, "geometric", 41), (2, "geometric", 57), (0, "geometric", 11),
+               (1, "geometric", 49)]
+
+
+@pytest.mark.parametrize("seed,style,index", FIXED_CASES)
+def test_former_benchmark_failures_now_match_every_symbol(seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), [ProceduralClutter(), ProceduralClutter()], seed)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+
+
+def test_circle_drawn_over_a_dull_same_hue_object_is_split_off_by_colour() -> None:
+    bg = _grey()
+    cv2.ellipse(bg, (300, 240), (90, 60), 10, 0, 360, (44, 140, 64), -1)  # a dull green object
+    sk = draw_sketch(bg, [[CircleSpec((310.0, 240.0), 42.0)]], DrawOptions(style=Style.GEOMETRIC, stroke_width_px=9.0),
+                     seed=3, jpeg_quality=85)
+    (circle,) = kp.extract(sk.image).steps[0].symbols
+    assert isinstance(circle, Circle)
+    assert np.hypot(*np.subtract(circle.center, (310.0, 240.0))) < 3.0
+
+
+@pytest.mark.parametrize("width", [3.0, 6.0, 12.0])
+def test_fringe_of_a_ring_over_an_object_of_another_step_hue_is_no_symbol(width: float) -> None:
+    """A green ring over a dark blue object: the blend at its rim is cyan (the blue family),
+    hugs the green ink and is duller than it; the green ring must survive the blue object."""
+    bg = np.full((480, 640, 3), (190, 120, 60), np.uint8)
+    cv2.circle(bg, (320, 250), 110, (25, 60, 140), -1)
+    sk = draw_sketch(bg, [[CircleSpec((320.0, 250.0), 70.0)]], DrawOptions(style=Style.GEOMETRIC, stroke_width_px=width),
+                     seed=5, jpeg_quality=70)
+    ins = kp.extract(sk.image)
+    assert [(s.step, type(x).__name__) for s in ins.steps for x in s.symbols] == [(1, "Circle")]
