@@ -15,10 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -30,6 +26,7 @@ import cv2
 import numpy as np
 import zenoh
 
+from rovid.daemon_process import DaemonProcess
 from rovid.zenoh_config import zenoh_config
 
 EXPECTED_STATES = ("queued", "planning", "succeeded")
@@ -70,48 +67,6 @@ def bench_sketches(count: int = 8, seed: int = 0) -> list[bytes]:
             raise RuntimeError("OpenCV could not encode the benchmark sketch as PNG")
         out.append(png.tobytes())
     return out
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _Daemon:
-    """``rovid --backend sim --skip-motion`` on loopback, journal and log in ``folder``."""
-
-    def __init__(self, folder: Path):
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        self.log = folder / "daemon.log"
-        self.args = [sys.executable, "-m", "rovid", "--backend", "sim", "--skip-motion", "--preview-hz", "0",
-                     "--journal", str(folder / "journal.sqlite"), "--listen", self.endpoint]
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self, session: zenoh.Session, timeout: float = 90.0) -> None:
-        with self.log.open("ab") as log:
-            self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=log)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the daemon exited with {self.proc.returncode}: {self._log_tail()}")
-            if list(session.liveliness().get("rovi/sim/alive", timeout=1.0)):
-                return
-            time.sleep(0.3)
-        raise RuntimeError(f"the daemon did not come up within {timeout:g} s: {self._log_tail()}")
-
-    def stop(self, timeout: float = 10.0) -> None:
-        if self.proc is None or self.proc.poll() is not None:
-            return
-        os.kill(self.proc.pid, signal.SIGTERM)
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-
-    def _log_tail(self) -> str:
-        return self.log.read_text(errors="replace")[-2000:] if self.log.exists() else ""
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -169,10 +124,10 @@ def run_api_bench(jobs: int, drain_timeout: float = 30.0) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="rovid-bench-api-") as tmp:
         folder = Path(tmp)
         breakdown = _in_process_breakdown(sketches, folder)
-        daemon = _Daemon(folder)
+        daemon = DaemonProcess(folder, "--skip-motion")
         session = zenoh.open(zenoh_config(connect=[daemon.endpoint]))
         try:
-            daemon.start(session)
+            daemon.launch(session, timeout=90.0)
             sub = session.declare_subscriber("rovi/sim/jobs/*/events", on_event)
             latencies: list[float] = []
             accepted: list[str] = []
@@ -209,7 +164,7 @@ def run_api_bench(jobs: int, drain_timeout: float = 30.0) -> dict[str, Any]:
             sub.undeclare()
         finally:
             session.close()
-            daemon.stop()
+            daemon.terminate()
     with lock:
         lost = sum(1 for j in accepted for s in EXPECTED_STATES if s not in events.get(j, ()))
         finals: dict[str, int] = {}

@@ -29,15 +29,15 @@ class NoAnswer(RuntimeError):
 
 
 def ask(session: zenoh.Session, key: str, payload: bytes | None = None, encoding: zenoh.Encoding | None = None,
-        attachment: dict[str, Any] | None = None, timeout: float = 10.0) -> zenoh.Sample:
-    """The first reply to a query on ``key``."""
+        attachment: dict[str, Any] | bytes | None = None, timeout: float = 10.0) -> zenoh.Sample:
+    """The first reply to a query on ``key``; a dict attachment goes as JSON, bytes as they are."""
     kwargs: dict[str, Any] = {"timeout": timeout}
     if payload is not None:
         kwargs["payload"] = payload
     if encoding is not None:
         kwargs["encoding"] = encoding
     if attachment is not None:
-        kwargs["attachment"] = json.dumps(attachment)
+        kwargs["attachment"] = attachment if isinstance(attachment, bytes) else json.dumps(attachment)
     for reply in session.get(key, **kwargs):
         if reply.ok is not None:
             return reply.ok

@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -15,67 +11,32 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
+import rovid.daemon_process
 from rovid.client import ask
 from rovid.zenoh_config import zenoh_config
 
 
-def _raw_query(session: zenoh.Session, key: str, payload: bytes | None, encoding: zenoh.Encoding | None,
-               attachment: bytes, timeout: float) -> zenoh.Sample:
-    kwargs: dict[str, Any] = {"timeout": timeout, "attachment": attachment}
-    if payload is not None:
-        kwargs["payload"] = payload
-    if encoding is not None:
-        kwargs["encoding"] = encoding
-    for reply in session.get(key, **kwargs):
-        if reply.ok is not None:
-            return reply.ok
-    raise TimeoutError(f"no reply to {key}")
+class DaemonProcess(rovid.daemon_process.DaemonProcess):
+    """``rovid --backend sim`` on loopback with a test session talking to it.
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class DaemonProcess:
-    """``rovid --backend sim`` listening on ``tcp/127.0.0.1:<port>``, journal in ``tmp``.
-
-    ``env``: variables added to the daemon's environment (e.g. ``NOTIFY_SOCKET``);
-    ``client_config``: makes the test session's zenoh config from the daemon's endpoint
-    (default: peer, connect to it, multicast off); ``protocol``: the endpoint's (``tcp``, ``tls``)."""
+    ``client_config`` makes the test session's zenoh config from the daemon's endpoint
+    (default: peer, connect to it, multicast off); the other arguments are the base class's."""
 
     def __init__(self, tmp: Path, *extra: str, journal: Path | None = None, env: dict[str, str] | None = None,
                  client_config: Callable[[str], zenoh.Config] | None = None, protocol: str = "tcp"):
-        self.port = free_port()
-        self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
-        self.journal = journal or tmp / "journal.sqlite"
-        self.log = tmp / f"daemon-{self.port}.log"
-        self.args = [sys.executable, "-m", "rovid", "--backend", "sim", "--journal", str(self.journal),
-                     "--listen", self.endpoint, "--preview-hz", "0", *extra]
-        self.env = {**os.environ, **env} if env else None
+        super().__init__(tmp, *extra, journal=journal, env=env, protocol=protocol)
         self.client_config = client_config
-        self.proc: subprocess.Popen[bytes] | None = None
         self.session: zenoh.Session | None = None
 
     def start(self, timeout: float = 60.0) -> "DaemonProcess":
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self.log.open("ab"), env=self.env)
         self.session = zenoh.open(self.client_config(self.endpoint) if self.client_config else zenoh_config(connect=[self.endpoint]))
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the daemon exited with {self.proc.returncode}: {self.log.read_text()[-2000:]}")
-            if list(self.session.liveliness().get("rovi/sim/alive", timeout=1.0)):
-                return self
-            time.sleep(0.3)
-        raise RuntimeError(f"the daemon did not come up within {timeout} s: {self.log.read_text()[-2000:]}")
+        self.launch(self.session, timeout)
+        return self
 
     def query(self, key: str, payload: bytes | None = None, encoding: zenoh.Encoding | None = None,
               attachment: dict[str, Any] | bytes | None = None, timeout: float = 15.0) -> zenoh.Sample:
         if self.session is None:
             raise RuntimeError("the daemon harness is not started")
-        if isinstance(attachment, bytes):  # deliberately malformed attachments go out as they are
-            return _raw_query(self.session, f"rovi/sim/{key}", payload, encoding, attachment, timeout)
         return ask(self.session, f"rovi/sim/{key}", payload=payload, encoding=encoding, attachment=attachment, timeout=timeout)
 
     def json(self, key: str, **kw: Any) -> dict[str, Any]:
@@ -94,20 +55,11 @@ class DaemonProcess:
         raise TimeoutError(f"job {job_id} not in {states} after {timeout} s: {record}")
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> float:
-        """Signal the daemon; returns how long it took to exit [s]."""
+        """Close the test session and signal the daemon; returns how long it took to exit [s]."""
         if self.session is not None:
             self.session.close()
             self.session = None
-        if self.proc is None or self.proc.poll() is not None:
-            return 0.0
-        t = time.monotonic()
-        os.kill(self.proc.pid, sig)
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        return time.monotonic() - t
+        return self.terminate(sig, timeout)
 
 
 def sketch_on_sim(object_name: str | None = None, shift: float = 0.12) -> tuple[bytes, str, np.ndarray]:
