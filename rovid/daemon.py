@@ -1,4 +1,8 @@
-"""The rovid daemon: tablets send sketch jobs over Zenoh; the cell runs them one at a time.
+"""The rovid daemon: tablets send sketch jobs over Zenoh; each arm runs one job at a time.
+
+Jobs are queued FIFO per arm (``rovid.job_queue``): a job starts when every arm its sketch
+moves is free, so jobs on different arms of a dual-arm cell run side by side, each in its own
+thread with its own ``Pipeline`` over the cell's shared control loops.
 
 Keys (``<cell>`` is the cell's name; README lists every payload):
   queryable  rovi/<cell>/jobs/submit            sketch in, {"job_id", "state"} or {"error"} out
@@ -20,7 +24,7 @@ import logging
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +35,16 @@ import zenoh
 from drivers.cell import Cell
 from drivers.errors import DriverError
 from drivers.poses import matrix_to_quat
-from rovid.api import MAX_PAYLOAD, ApiError, RateLimiter, decode_sketch, parse_options
+from rovid.api import MAX_PAYLOAD, ApiError, RateLimiter, SubmitOptions, decode_sketch, parse_options
 from rovid.backends import build_cell, resolve_config
-from rovid.journal import Journal
+from rovid.job_queue import ArmQueue
+from rovid.journal import FINAL, Journal, JobRecord
 from rovid.keypoints import extract
 from rovid.instruction import Instruction, KeypointError
-from rovid.pipeline import JobEvent, Pipeline, PipelineConfig
+from rovid.pipeline import JobEvent, JobFailed, Pipeline, PipelineConfig, arms_for
+from rovid.planner import PlanError, Planner, SymbolicPlanner
+from rovid.program import ProgramError
+from rovid.vlm import VlmConfig, VlmPlanner
 from rovid.sd_notify import notify, watchdog_interval
 
 log = logging.getLogger("rovid.daemon")
@@ -60,10 +68,12 @@ class DaemonConfig:
 
 
 @dataclass
-class _Running:
-    job_id: str = ""
-    cancel_requested: bool = False
-    lock: threading.Lock = field(default_factory=threading.Lock)
+class _Job:
+    """A job that holds its arms: its pipeline and the thread running it."""
+
+    job_id: str
+    pipeline: Pipeline
+    thread: threading.Thread | None = None
 
 
 class Daemon:
@@ -75,17 +85,23 @@ class Daemon:
         if config.backend == "sim":
             cell_config.sections.setdefault("sim", {})["realtime"] = True  # people watch a daemon's arm
         self.cell: Cell = build_cell(cell_config)
+        self.planners: dict[str, Planner] = {"symbolic": SymbolicPlanner()}
+        vlm = cell_config.sections.get("vlm")
+        if vlm is not None:
+            self.planners["vlm"] = VlmPlanner(_vlm_config(vlm, cell_config.source))
         self.prefix = f"rovi/{self.cell.name}"
         self.journal = Journal(config.journal)
         self.limiter = RateLimiter(config.rate_limit, config.rate_burst)
-        self.pipeline: Pipeline | None = None
+        self.base: Pipeline | None = None  # all arms: parks them at start, owns the shared control loops
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._stop = threading.Event()
         self._work = threading.Event()
         self._estop = threading.Event()
-        self._running = _Running()
+        self._queue = ArmQueue()
+        self._lock = threading.Lock()  # guards _jobs and _parsed
+        self._jobs: dict[str, _Job] = {}  # running jobs by id
         self._parsed: dict[str, Instruction] = {}  # instructions parsed at submit, by job id (until the job runs)
         self._threads: list[threading.Thread] = []
 
@@ -95,10 +111,11 @@ class Daemon:
         if interrupted:
             log.warning("jobs interrupted by the last shutdown: %s", ", ".join(interrupted))
         self.cell.connect()
-        self.pipeline = Pipeline(self.cell, config=PipelineConfig())
+        self.base = Pipeline(self.cell, config=PipelineConfig())
         for arm in self.cell.arms:
-            self.pipeline.loop(arm)  # activate every arm
-        self.pipeline.observe()  # park the arms so snapshots show the table
+            self.base.loop(arm)  # activate every arm; job pipelines share these loops
+        self.base.observe()  # park the arms so snapshots show the table
+        self._requeue()
         self.session = zenoh.open(self.config.zenoh or zenoh.Config())
         self._declare()
         for target, name in ((self._worker, "jobs"), (self._telemetry, "telemetry")):
@@ -131,14 +148,17 @@ class Daemon:
         notify("STOPPING=1")
         self._stop.set()
         self._work.set()
-        if self.pipeline is not None:
-            self.pipeline.cancel()
-        for t in self._threads:
-            t.join(timeout=1.5)
-        with self._running.lock:
-            job_id = self._running.job_id
-        if job_id:
-            self._record(JobEvent(job_id, "interrupted", reason="the daemon was stopped during the job"))
+        with self._lock:
+            running = list(self._jobs.values())
+        for job in running:
+            job.pipeline.cancel()
+        deadline = time.monotonic() + 1.5
+        for t in [*self._threads, *(j.thread for j in running if j.thread is not None)]:
+            t.join(timeout=max(0.0, deadline - time.monotonic()))
+        for job in running:
+            record = self.journal.get(job.job_id)
+            if record is not None and record.state not in FINAL:
+                self._record(JobEvent(job.job_id, "interrupted", reason="the daemon was stopped during the job"))
         for entity in self._declared:
             entity.undeclare()
         if self.session is not None:
@@ -207,8 +227,9 @@ class Daemon:
             raise ApiError("estop_engaged", f"the e-stop is engaged; release it with {self.prefix}/estop/release first")
         attachment = query.attachment.to_bytes() if query.attachment is not None else None
         options = parse_options(attachment, list(self.cell.cameras), list(self.cell.arms))
-        if options.planner == "vlm":
-            raise ApiError("planner_unavailable", "this daemon has no VLM endpoint configured; use planner null or 'symbolic'")
+        if options.planner is not None and options.planner not in self.planners:
+            raise ApiError("planner_unavailable", f"this daemon has no '{options.planner}' planner (no [vlm] section in its "
+                           f"cell config); use planner null or one of {sorted(self.planners)}", planners=sorted(self.planners))
         self.limiter.check(options.client)
         payload = query.payload.to_bytes() if query.payload is not None else b""
         encoding = str(query.encoding) if query.encoding is not None else ""
@@ -218,26 +239,51 @@ class Daemon:
         except KeypointError as e:
             raise ApiError("unparsable_sketch", str(e), code_detail=e.code,
                            region=e.region.to_list() if e.region else None) from e
+        arms = self._arms(instruction, options)
         record, created = self.journal.submit(payload, encoding, options.camera, options.__dict__, options.client, options.request_id)
         if created:
-            with self._running.lock:
+            with self._lock:
                 self._parsed[record.job_id] = instruction  # the job thread need not parse it again
             self._publish(f"{self.prefix}/jobs/{record.job_id}/events", json.dumps(JobEvent(record.job_id, "queued").to_dict()).encode())
+            self._queue.add(record.job_id, arms)
             self._work.set()
         return {"job_id": record.job_id, "state": record.state}
+
+    def _arms(self, instruction: Instruction, options: SubmitOptions) -> frozenset[str]:
+        try:
+            return arms_for(instruction, list(self.cell.arms), options.arm)
+        except JobFailed as e:
+            raise ApiError("unknown_arm", str(e), arms=list(self.cell.arms)) from e
+
+    def _requeue(self) -> None:
+        """Queue the jobs the journal holds as queued (from before a restart), parsing them again."""
+        for job_id in self.journal.queued():
+            record = self.journal.get(job_id)
+            try:
+                if record is None:
+                    continue
+                instruction = extract(self._sketch(job_id, record))
+                self._queue.add(job_id, self._arms(instruction, SubmitOptions(record.camera, arm=record.options.get("arm"))))
+                with self._lock:
+                    self._parsed[job_id] = instruction
+            except (ApiError, KeypointError) as e:
+                self._record(JobEvent(job_id, "failed", reason=f"on restart: {e}"))
+
+    def _sketch(self, job_id: str, record: JobRecord) -> np.ndarray | dict[str, Any]:
+        return decode_sketch(self.journal.payload(job_id), record.encoding, self.cell.cameras[record.camera].intrinsics,
+                             self.config.max_payload)
 
     def _cancel(self, job_id: str) -> dict[str, Any]:
         record = self.journal.get(job_id)
         if record is None:
             raise ApiError("unknown_job", f"no job {job_id!r}")
-        with self._running.lock:
-            if self._running.job_id == job_id:
-                self._running.cancel_requested = True
-                if self.pipeline is not None:
-                    self.pipeline.cancel()
-                return {"job_id": job_id, "state": "cancelling"}
-        if record.state == "queued":
-            with self._running.lock:
+        with self._lock:
+            job = self._jobs.get(job_id)
+        if job is not None:
+            job.pipeline.cancel()
+            return {"job_id": job_id, "state": "cancelling"}
+        if self._queue.remove(job_id):
+            with self._lock:
                 self._parsed.pop(job_id, None)
             self._record(JobEvent(job_id, "cancelled", reason="cancelled by request before it ran"))
             return {"job_id": job_id, "state": "cancelled"}
@@ -245,8 +291,8 @@ class Daemon:
 
     def _on_estop(self, query: zenoh.Query) -> None:
         self._estop.set()
-        if self.pipeline is not None:
-            self.pipeline.emergency_stop()
+        if self.base is not None:
+            self.base.emergency_stop()
         log.error("E-STOP requested over Zenoh")
         self._reply(query, {"estop": True})
 
@@ -255,8 +301,8 @@ class Daemon:
             for name, arm in self.cell.arms.items():
                 arm.clear_fault()
                 arm.activate()
-                if self.pipeline is not None and name in self.pipeline.loops:
-                    self.pipeline.loops[name].release_estop()
+                if self.base is not None and name in self.base.loops:
+                    self.base.loops[name].release_estop()
             self._estop.clear()
             self._work.set()
             self._reply(query, {"estop": False})
@@ -283,8 +329,8 @@ class Daemon:
 
     # -- jobs ------------------------------------------------------------------------------------
     def _busy(self) -> bool:
-        with self._running.lock:
-            return bool(self._running.job_id)
+        with self._lock:
+            return bool(self._jobs)
 
     def _record(self, event: JobEvent, plan: dict[str, Any] | None = None, result: dict[str, Any] | None = None) -> None:
         d = event.to_dict()
@@ -292,31 +338,42 @@ class Daemon:
         self._publish(f"{self.prefix}/jobs/{event.job_id}/events", json.dumps(d).encode())
 
     def _worker(self) -> None:
+        """Start every queued job whose arms are free, each on its own thread."""
         while not self._stop.is_set():
             self._work.wait(timeout=1.0)
             self._work.clear()
-            while not self._stop.is_set() and not self._estop.is_set():
-                queued = self.journal.queued()
-                if not queued:
-                    break
-                self._run_job(queued[0])
+            if self._estop.is_set() or self._stop.is_set() or self.base is None:
+                continue
+            for queued in self._queue.take_ready():
+                record = self.journal.get(queued.job_id)
+                if record is None:
+                    self._queue.finish(queued.job_id)
+                    continue
+                config = PipelineConfig(camera=record.camera)
+                pipeline = Pipeline(self.cell, self.planners[record.options.get("planner") or self._default_planner()],
+                                    config=config, loops=self.base.loops, arms=queued.arms,
+                                    default_arm=record.options.get("arm"))
+                job = _Job(queued.job_id, pipeline)
+                job.thread = threading.Thread(target=self._run_job, args=(job, record), name=f"job-{queued.job_id[:8]}",
+                                              daemon=True)
+                with self._lock:
+                    self._jobs[job.job_id] = job
+                job.thread.start()
 
-    def _run_job(self, job_id: str) -> None:
-        record = self.journal.get(job_id)
-        if record is None or self.pipeline is None:
-            return
-        with self._running.lock:
-            self._running.job_id, self._running.cancel_requested = job_id, False
+    def _default_planner(self) -> str:
+        """A job with planner null: the VLM where one is configured, else the symbolic planner."""
+        return "vlm" if "vlm" in self.planners else "symbolic"
+
+    def _run_job(self, job: _Job, record: JobRecord) -> None:
+        job_id = job.job_id
+        with self._lock:
             instruction = self._parsed.pop(job_id, None)
         try:
-            sketch = decode_sketch(self.journal.payload(job_id), record.encoding, self.cell.cameras[record.camera].intrinsics,
-                                   self.config.max_payload)
             if self.config.skip_motion:
-                self._dry_run(job_id, instruction or extract(sketch))
+                self._dry_run(job, record, instruction)
                 return
-            self.pipeline.config = PipelineConfig(camera=record.camera)
-            self.pipeline.default_arm = record.options.get("arm")
-            result = self.pipeline.run(sketch, job_id=job_id, on_event=self._on_job_event, instruction=instruction)
+            sketch = self._sketch(job_id, record)
+            result = job.pipeline.run(sketch, job_id=job_id, on_event=self._on_job_event, instruction=instruction)
             if self._stop.is_set() and result.state != "succeeded":
                 return  # shutdown() records the job as interrupted
             final = JobEvent(job_id, result.state, reason=result.reason, progress=1.0 if result.success else 0.0,
@@ -325,27 +382,38 @@ class Daemon:
                          {"timings_ms": {k: round(v, 1) for k, v in result.timings.items()}})
         except ApiError as e:
             self._record(JobEvent(job_id, "failed", reason=f"{e.code}: {e.message}"))
-        except Exception as e:  # the job fails, the worker lives on (a dead worker would leave jobs queued forever)
+        except Exception as e:  # the job fails, the daemon lives on
             log.exception("job %s failed with an internal error", job_id)
             self._record(JobEvent(job_id, "failed", reason=f"internal: {type(e).__name__}: {e}"))
         finally:
-            with self._running.lock:
-                self._running.job_id = ""
+            with self._lock:
+                self._jobs.pop(job_id, None)
+            self._queue.finish(job_id)
+            self._work.set()
 
     def _on_job_event(self, event: JobEvent) -> None:
         if event.state in ("succeeded", "failed", "cancelled"):
-            return  # the worker records the final state once, with the plan
+            return  # the job thread records the final state once, with the plan
         self._record(event)
 
-    def _dry_run(self, job_id: str, instruction: Instruction) -> None:
+    def _dry_run(self, job: _Job, record: JobRecord, instruction: Instruction | None) -> None:
+        """Plan without moving: the sketch (a blank image for strokes) stands in for the camera view;
+        it is decoded again only when the planner looks at images or the job was not parsed at submit."""
         t = time.perf_counter()
-        self._record(JobEvent(job_id, "planning"))
-        from rovid.planner import SymbolicPlanner
-
-        image = np.zeros((instruction.height, instruction.width, 3), np.uint8)
-        plan = SymbolicPlanner().plan(image, image, instruction)
+        self._record(JobEvent(job.job_id, "planning"))
+        planner = job.pipeline.planner
+        sketch = self._sketch(job.job_id, record) if instruction is None or not isinstance(planner, SymbolicPlanner) else None
+        if instruction is None:
+            instruction = extract(sketch)
+        image = sketch[..., :3] if isinstance(sketch, np.ndarray) else np.zeros((instruction.height, instruction.width, 3), np.uint8)
+        try:
+            plan = planner.plan(image, image, instruction)
+        except (PlanError, ProgramError) as e:
+            self._record(JobEvent(job.job_id, "failed", reason=f"plan: {e}"))
+            return
         timings = {"plan": (time.perf_counter() - t) * 1000}
-        self._record(JobEvent(job_id, "succeeded", progress=1.0, reason="motion skipped (dry run)", timings=timings), plan.to_dict())
+        self._record(JobEvent(job.job_id, "succeeded", progress=1.0, reason="motion skipped (dry run)", timings=timings),
+                     plan.to_dict())
 
     # -- telemetry --------------------------------------------------------------------------------
     def _telemetry(self) -> None:
@@ -381,6 +449,19 @@ def _state_json(s: Any) -> dict[str, Any]:
                     "quat_xyzw": [round(float(v), 6) for v in matrix_to_quat(s.tcp_pose[:3, :3])]},
             "gripper_opening": round(float(s.gripper_opening), 5), "fault_code": s.fault_code,
             "fault_message": s.fault_message, "accepts_motion": s.accepts_motion}
+
+
+def _vlm_config(section: dict[str, Any], source: str) -> VlmConfig:
+    """The ``[vlm]`` section of the cell config: ``VlmConfig``'s fields."""
+    from drivers.config import DeviceSpec, build_device_config
+    from drivers.errors import ConfigError
+
+    try:
+        return build_device_config(VlmConfig, DeviceSpec("section", "vlm", "vlm", section), source)
+    except ConfigError:
+        raise
+    except ValueError as e:  # VlmConfig's own checks
+        raise ConfigError(f"{source} [vlm]: {e}") from e
 
 
 def run_daemon(config: DaemonConfig) -> int:

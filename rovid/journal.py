@@ -14,10 +14,12 @@ import sqlite3
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
+SCHEMA_VERSION = 2  # PRAGMA user_version; 1 kept payloads inside ``jobs`` (see ``_migrate_v1``)
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -27,7 +29,6 @@ CREATE TABLE IF NOT EXISTS jobs (
     camera TEXT NOT NULL,
     options TEXT NOT NULL,
     encoding TEXT NOT NULL,
-    payload BLOB NOT NULL,
     payload_sha256 TEXT NOT NULL,
     state TEXT NOT NULL,
     reason TEXT NOT NULL DEFAULT '',
@@ -36,6 +37,10 @@ CREATE TABLE IF NOT EXISTS jobs (
     created REAL NOT NULL,
     updated REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS payloads (
+    job_id TEXT PRIMARY KEY REFERENCES jobs(job_id),
+    payload BLOB NOT NULL
+);
 CREATE TABLE IF NOT EXISTS events (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     job_id TEXT NOT NULL REFERENCES jobs(job_id),
@@ -43,6 +48,7 @@ CREATE TABLE IF NOT EXISTS events (
     event TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS events_by_job ON events(job_id, id);
+CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs(state, seq);
 """
 ACTIVE = ("planning", "executing")
 FINAL = ("succeeded", "failed", "cancelled", "interrupted")
@@ -84,7 +90,33 @@ class Journal:
         with self._lock:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
+            if self._db.execute("PRAGMA user_version").fetchone()[0] < 2 and self._has_inline_payloads():
+                self._migrate_v1()
             self._db.executescript(SCHEMA)
+            self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    def _has_inline_payloads(self) -> bool:
+        return any(r[1] == "payload" for r in self._db.execute("PRAGMA table_info(jobs)"))
+
+    def _migrate_v1(self) -> None:
+        """Move version 1's payloads out of ``jobs``: every scan of ``jobs`` (the queue, the job
+        list) walked each row's megabyte of payload pages to reach the columns after it."""
+        with self._transaction():
+            self._db.execute("CREATE TABLE payloads (job_id TEXT PRIMARY KEY REFERENCES jobs(job_id), payload BLOB NOT NULL)")
+            self._db.execute("INSERT INTO payloads (job_id, payload) SELECT job_id, payload FROM jobs")
+            self._db.execute("ALTER TABLE jobs DROP COLUMN payload")
+
+    @contextmanager
+    def _transaction(self) -> Iterator[None]:
+        """One atomic commit (the connection is in autocommit mode: each statement alone would
+        be its own transaction)."""
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
 
     def close(self) -> None:
         with self._lock:
@@ -93,7 +125,7 @@ class Journal:
     def recover(self) -> list[str]:
         """Mark jobs that were running when the daemon died as interrupted; returns their ids."""
         now = time.time()
-        with self._lock, self._db:
+        with self._lock, self._transaction():
             ids = [r[0] for r in self._db.execute(f"SELECT job_id FROM jobs WHERE state IN {ACTIVE}")]
             for job_id in ids:
                 self._db.execute("UPDATE jobs SET state='interrupted', reason=?, updated=? WHERE job_id=?",
@@ -104,7 +136,7 @@ class Journal:
     def submit(self, payload: bytes, encoding: str, camera: str, options: dict[str, Any], client: str,
                request_id: str | None) -> tuple[JobRecord, bool]:
         """Add a queued job, or return the one with this ``request_id``; (record, created)."""
-        with self._lock, self._db:
+        with self._lock, self._transaction():
             if request_id:
                 row = self._db.execute("SELECT job_id FROM jobs WHERE request_id=?", (request_id,)).fetchone()
                 if row:
@@ -112,17 +144,18 @@ class Journal:
             job_id = uuid.uuid4().hex[:16]
             now = time.time()
             self._db.execute(
-                "INSERT INTO jobs (job_id, request_id, client, camera, options, encoding, payload, payload_sha256, state, "
-                "created, updated) VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
-                (job_id, request_id or None, client, camera, json.dumps(options), encoding, payload,
+                "INSERT INTO jobs (job_id, request_id, client, camera, options, encoding, payload_sha256, state, "
+                "created, updated) VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
+                (job_id, request_id or None, client, camera, json.dumps(options), encoding,
                  hashlib.sha256(payload).hexdigest(), now, now))
+            self._db.execute("INSERT INTO payloads (job_id, payload) VALUES (?, ?)", (job_id, payload))
             self._event(job_id, {"job_id": job_id, "state": "queued", "time": now})
             return self._get(job_id), True
 
     def update(self, job_id: str, event: dict[str, Any], plan: dict[str, Any] | None = None,
                result: dict[str, Any] | None = None) -> None:
         """Record an event and the job's new state (and its plan / result when given)."""
-        with self._lock, self._db:
+        with self._lock, self._transaction():
             self._db.execute("UPDATE jobs SET state=?, reason=?, updated=?, plan=COALESCE(?, plan), result=COALESCE(?, result) "
                              "WHERE job_id=?", (event["state"], event.get("reason", ""), event.get("time", time.time()),
                                                 None if plan is None else json.dumps(plan),
@@ -135,7 +168,7 @@ class Journal:
 
     def payload(self, job_id: str) -> bytes:
         with self._lock:
-            row = self._db.execute("SELECT payload FROM jobs WHERE job_id=?", (job_id,)).fetchone()
+            row = self._db.execute("SELECT payload FROM payloads WHERE job_id=?", (job_id,)).fetchone()
         if row is None:
             raise KeyError(job_id)
         return bytes(row[0])

@@ -1,9 +1,11 @@
 """The VIEW pipeline: sketch -> keypoints -> 3D targets -> plan -> skill program -> motion.
 
-One ``Pipeline`` per cell. ``run()`` takes a sketch (any form ``rovid.keypoints.extract``
+One ``Pipeline`` per job (or per cell when jobs run one at a time). ``run()`` takes a sketch (any form ``rovid.keypoints.extract``
 reads) drawn on a view of one camera, reports progress as ``JobEvent``s, and returns a
 ``JobResult`` with the plan, per-stage timings [ms] and what the arms did. Digits on the
 sketch name arms: 1 is the cell's first arm, 2 its second; undigited symbols go to arm 1.
+Pipelines that share a cell share its control loops (``loops``); each moves only its own
+``arms``, so jobs on different arms can run side by side.
 """
 
 from __future__ import annotations
@@ -100,18 +102,38 @@ class JobFailed(RuntimeError):
         self.stage = stage
 
 
+def arm_name(digit: int | None, arm_names: list[str], default_arm: str | None = None) -> str:
+    """The arm a symbol goes to: digit 1 is ``arm_names[0]``; no digit: ``default_arm`` or the first."""
+    if digit is None and default_arm is not None:
+        return default_arm
+    index = (digit or 1) - 1
+    if not 0 <= index < len(arm_names):
+        raise JobFailed("plan", f"the sketch names arm {digit}, but the cell has {len(arm_names)} arm(s): {arm_names}")
+    return arm_names[index]
+
+
+def arms_for(instruction: Instruction, arm_names: list[str], default_arm: str | None = None) -> frozenset[str]:
+    """Every arm the instruction's symbols go to (at least the default arm)."""
+    used = {arm_name(sym.arm, arm_names, default_arm) for s in instruction.steps for sym in s.symbols}
+    return frozenset(used or {default_arm or arm_names[0]})
+
+
 class Pipeline:
-    """Runs sketch jobs on a connected cell."""
+    """Runs sketch jobs on a connected cell. ``loops`` shares the control loops of pipelines on
+    one cell (each arm's loop is made once, on first use); ``arms`` are the arms this pipeline
+    may move (default: all); ``default_arm`` is where undigited symbols go (default: the first)."""
 
     def __init__(self, cell: Cell, planner: Planner | None = None, grasps: GraspPlanner | None = None,
-                 config: PipelineConfig | None = None):
+                 config: PipelineConfig | None = None, loops: dict[str, ControlLoop] | None = None,
+                 arms: frozenset[str] | None = None, default_arm: str | None = None):
         self.cell = cell
         self.planner = planner or SymbolicPlanner()
         self.grasps = grasps or DepthGraspPlanner()
         self.config = config or PipelineConfig()
         self.arm_names = list(cell.arms)
-        self.default_arm: str | None = None  # the arm undigited symbols go to (None: the first)
-        self.loops: dict[str, ControlLoop] = {}
+        self.arms = [a for a in self.arm_names if arms is None or a in arms]
+        self.default_arm = default_arm
+        self.loops: dict[str, ControlLoop] = {} if loops is None else loops
         self._cancel = threading.Event()
         self._lock = threading.Lock()
 
@@ -128,16 +150,11 @@ class Pipeline:
             return self.loops[arm]
 
     def arm_for(self, digit: int | None) -> str:
-        if digit is None and self.default_arm is not None:
-            return self.default_arm
-        index = (digit or 1) - 1
-        if not 0 <= index < len(self.arm_names):
-            raise JobFailed("plan", f"the sketch names arm {digit}, but the cell has {len(self.arm_names)} arm(s): {self.arm_names}")
-        return self.arm_names[index]
+        return arm_name(digit, self.arm_names, self.default_arm)
 
     def observe(self) -> None:
-        """Move every arm to its observe position so the camera sees the table."""
-        for name in self.arm_names:
+        """Move this pipeline's arms to their observe positions so the camera sees the table."""
+        for name in self.arms:
             loop = self.loop(name)
             xyz = self.config.observe_xyz.get(loop.arm.info.model)
             if xyz is not None:
@@ -151,8 +168,9 @@ class Pipeline:
     def cancel(self) -> None:
         """Stop the running job with a controlled stop."""
         self._cancel.set()
-        for loop in list(self.loops.values()):
-            loop.cancel()
+        for name in self.arms:
+            if name in self.loops:
+                self.loops[name].cancel()
 
     def emergency_stop(self) -> None:
         """E-stop every arm now."""
@@ -182,6 +200,7 @@ class Pipeline:
         emit(JobEvent(job_id, "planning"))
         try:
             result.instruction = instruction or stage("keypoints", lambda: self._keypoints(sketch))
+            self._check_arms(result.instruction)
             if view is None:
                 stage("observe", self.observe)
                 view = stage("capture", self.capture)
@@ -199,11 +218,17 @@ class Pipeline:
             cancelled = e.limit == "cancel"
             result.state, result.reason = ("cancelled", "cancelled by request") if cancelled else ("failed", f"motion: {e}")
         result.timings["total"] = (time.perf_counter() - t_start) * 1000
-        for name, loop in self.loops.items():
-            result.paths[name] = list(loop.stats.path)
+        for name in self.arms:
+            if name in self.loops:
+                result.paths[name] = list(self.loops[name].stats.path)
         emit(JobEvent(job_id, result.state, reason=result.reason, progress=1.0 if result.success else 0.0,
                       timings=dict(result.timings)))
         return result
+
+    def _check_arms(self, instruction: Instruction) -> None:
+        others = sorted(arms_for(instruction, self.arm_names, self.default_arm) - set(self.arms))
+        if others:
+            raise JobFailed("plan", f"the sketch moves arm(s) {others}, but this job holds only {self.arms}")
 
     def _plan(self, view: CameraView, sketch: np.ndarray, instruction: Instruction, targets: tuple[StepTargets, ...]) -> Plan:
         try:
