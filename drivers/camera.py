@@ -7,6 +7,7 @@ follows OpenCV (x right, y down, z forward). Depth is metric (metres along z), 0
 from __future__ import annotations
 
 import abc
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,7 @@ class Camera(abc.ABC):
         self.name = name
         self.serial = serial
         self._connected = False
+        self._read_lock = threading.Lock()
 
     @property
     def is_connected(self) -> bool:
@@ -81,10 +83,12 @@ class Camera(abc.ABC):
             self._connected = True
 
     def read(self, timeout: float = 1.0) -> Frame:
-        """The next frame, newer than any returned before; ``FrameTimeout`` after ``timeout`` [s]."""
+        """The next frame, newer than any returned before; ``FrameTimeout`` after ``timeout`` [s].
+        Threads may share a camera: reads take turns."""
         if not self._connected:
             raise DriverError(f"camera {self.name}: read() before connect()")
-        return self._read(timeout)
+        with self._read_lock:
+            return self._read(timeout)
 
     def close(self) -> None:
         """Stop the stream; safe to call twice."""

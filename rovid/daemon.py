@@ -82,8 +82,8 @@ class Daemon:
     def __init__(self, config: DaemonConfig):
         self.config = config
         cell_config = resolve_config(config.backend, config.config)
-        if config.backend == "sim":
-            cell_config.sections.setdefault("sim", {})["realtime"] = True  # people watch a daemon's arm
+        if config.backend == "sim":  # people watch a daemon's arm; frames must not freeze the control loops
+            cell_config.sections.setdefault("sim", {}).update(realtime=True, render="process")
         self.cell: Cell = build_cell(cell_config)
         self.planners: dict[str, Planner] = {"symbolic": SymbolicPlanner()}
         vlm = cell_config.sections.get("vlm")
@@ -118,7 +118,10 @@ class Daemon:
         self._requeue()
         self.session = zenoh.open(self.config.zenoh or zenoh.Config())
         self._declare()
-        for target, name in ((self._worker, "jobs"), (self._telemetry, "telemetry")):
+        threads = [(self._worker, "jobs"), (self._telemetry, "telemetry")]
+        if self.config.preview_hz > 0:
+            threads.append((self._preview_loop, "previews"))
+        for target, name in threads:
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
@@ -312,8 +315,6 @@ class Daemon:
     def _snapshot_handler(self, camera: str):
         def handle(query: zenoh.Query) -> None:
             try:
-                if self.config.backend == "sim" and self._busy():
-                    raise ApiError("busy", "the sim renders snapshots only between jobs (rendering pauses its physics)")
                 frame = self.cell.cameras[camera].read(timeout=2.0)
                 ok, png = cv2.imencode(".png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
                 k = self.cell.cameras[camera].intrinsics
@@ -328,10 +329,6 @@ class Daemon:
         return handle
 
     # -- jobs ------------------------------------------------------------------------------------
-    def _busy(self) -> bool:
-        with self._lock:
-            return bool(self._jobs)
-
     def _record(self, event: JobEvent, plan: dict[str, Any] | None = None, result: dict[str, Any] | None = None) -> None:
         d = event.to_dict()
         self.journal.update(event.job_id, d, plan, result)
@@ -417,9 +414,8 @@ class Daemon:
 
     # -- telemetry --------------------------------------------------------------------------------
     def _telemetry(self) -> None:
-        period = 1.0 / self.config.state_hz
-        preview_every = int(round(self.config.state_hz / self.config.preview_hz)) if self.config.preview_hz > 0 else 0
-        k, t0 = 0, time.monotonic()
+        """Every arm's state at ``state_hz``, on absolute deadlines."""
+        period, k, t0 = 1.0 / self.config.state_hz, 0, time.monotonic()
         while not self._stop.is_set():
             k += 1
             for name, arm in self.cell.arms.items():
@@ -427,9 +423,15 @@ class Daemon:
                     self._publish(f"{self.prefix}/arms/{name}/state", json.dumps(_state_json(arm.read_state())).encode())
                 except DriverError as e:
                     log.warning("arm %s state: %s", name, e)
-            if preview_every and k % preview_every == 0 and not (self.config.backend == "sim" and self._busy()):
-                self._previews()
-            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            self._stop.wait(max(0.0, t0 + k * period - time.monotonic()))
+
+    def _preview_loop(self) -> None:
+        """JPEG previews at ``preview_hz``, during jobs too, on a thread of their own so a slow
+        frame never delays the arm states."""
+        period, k, t0 = 1.0 / self.config.preview_hz, 0, time.monotonic()
+        while not self._stop.wait(max(0.0, t0 + k * period - time.monotonic())):
+            k = max(k + 1, int((time.monotonic() - t0) / period))  # skip ticks a slow camera missed
+            self._previews()
 
     def _previews(self) -> None:
         for name, cam in self.cell.cameras.items():

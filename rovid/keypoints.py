@@ -1508,6 +1508,125 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
     return float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN
 
 
+# A thin pen's stroke in a JPEG frame breaks where its blend with the background leaves the
+# ink's hue family (green over orange wood reads yellow, blue over red reads purple): facing
+# stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
+BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
+BRIDGE_MAX_GAP_PX = 10.0
+BRIDGE_MIN_COS = math.cos(math.radians(55.0))  # an end faces a point within this angle of its direction
+BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
+BRIDGE_MIN_SKELETON_PX = 4  # fragments down to this length (px) carry the stroke across a gap
+BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
+
+
+@dataclass
+class _StrokeEnd:
+    """A free end of a thin component: point (image px), outward unit direction (None for a
+    speck), component index, pen width (px)."""
+
+    xy: np.ndarray
+    direction: np.ndarray | None
+    comp: int
+    pen: float
+
+
+def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_area: int) -> np.ndarray:
+    """The mask with the gaps of broken thin strokes drawn in (a new array), or mask itself
+    when there are none.
+
+    Two ends of different components at most BRIDGE_MAX_GAP_PX apart are joined, closest
+    first, each end once, when each points at the other (where its direction is known) and
+    the join reaches a stroke of min_area pixels or more that is not the fringe of another
+    colour (others: the other colours' masks): the blend at the edges of a blue stroke over
+    red reads pink, in pieces that must stay apart.
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    boxes = np.array([cv2.boundingRect(c) for c in contours]).reshape(-1, 4)
+    if len(boxes) < 2:
+        return mask
+    g = BRIDGE_MAX_GAP_PX
+    lo, hi = boxes[:, :2] - g, boxes[:, :2] + boxes[:, 2:] + g
+    near = np.all((lo[:, None] <= boxes[None, :, :2] + boxes[None, :, 2:]) & (boxes[None, :, :2] <= hi[:, None]), axis=2)
+    np.fill_diagonal(near, False)
+    ends: list[_StrokeEnd] = []
+    anchored: dict[int, bool] = {}
+    for k in np.flatnonzero(near.any(axis=1)):
+        ends += _stroke_ends(mask, contours[k], boxes[k], int(k))
+        anchored[int(k)] = cv2.contourArea(contours[k]) >= min_area and not _hugs(mask, others, boxes[k])
+    pairs = sorted((float(np.linalg.norm(b.xy - a.xy)), i, j) for i, a in enumerate(ends) for j, b in enumerate(ends)
+                   if i < j and a.comp != b.comp and _may_join(a, b))
+    group = {k: k for k in anchored}
+    out, used, joined = mask, set(), True
+    while joined:  # a fragment joined to an anchored stroke anchors the next join
+        joined = False
+        for _, i, j in pairs:
+            a, b = ends[i], ends[j]
+            ga, gb = group[a.comp], group[b.comp]
+            if i in used or j in used or ga == gb or not (anchored[ga] or anchored[gb]):
+                continue
+            out = out.copy() if out is mask else out
+            p, q = np.round(a.xy - 0.5).astype(int), np.round(b.xy - 0.5).astype(int)
+            cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1, max(1, int(round(min(a.pen, b.pen)))))
+            used |= {i, j}
+            group = {k: ga if v == gb else v for k, v in group.items()}
+            anchored[ga] = True
+            joined = True
+    return out
+
+
+def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:
+    """Whether two stroke ends within reach face each other (see bridge_gaps)."""
+    if float(np.linalg.norm(b.xy - a.xy)) > BRIDGE_MAX_GAP_PX:
+        return False
+    if a.direction is not None and b.direction is not None and float(np.dot(a.direction, b.direction)) > BRIDGE_MAX_COS:
+        return False
+    return _faces(a.xy, a.direction, b.xy) and _faces(b.xy, b.direction, a.xy)
+
+
+def _faces(p: np.ndarray, direction: np.ndarray | None, q: np.ndarray) -> bool:
+    """Whether a stroke end at p with this outward direction (None: unknown) points at q."""
+    return direction is None or float(np.dot(direction, _unit(q - p))) >= BRIDGE_MIN_COS
+
+
+def _hugs(mask: np.ndarray, others: np.ndarray | None, box: np.ndarray) -> bool:
+    """Whether the ink of mask in box (x, y, w, h) lies mostly along other colours' ink."""
+    if others is None:
+        return False
+    x, y, w, h = (int(v) for v in box)
+    r = FRINGE_REACH_PX
+    x0, y0 = max(0, x - r), max(0, y - r)
+    comp, near = mask[y0:y + h + r, x0:x + w + r], others[y0:y + h + r, x0:x + w + r]
+    if not cv2.countNonZero(near):
+        return False
+    n = cv2.countNonZero(comp)
+    return cv2.countNonZero(comp & cv2.dilate(near, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) >= FRINGE_MIN_FRACTION * n
+
+
+def _stroke_ends(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, k: int) -> list[_StrokeEnd]:
+    """The free ends of component k of mask (its outer contour and box x, y, w, h); none when
+    it is too short or thicker than a thin pen."""
+    x, y, w, h = (int(v) for v in box)
+    comp = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.drawContours(comp, [contour], 0, 1, -1, offset=(2 - x, 2 - y))
+    comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+    if float(dt.max()) > 2 * BRIDGE_MAX_HALF_WIDTH_PX + 1 and stroke_half_width(comp, dt) > BRIDGE_MAX_HALF_WIDTH_PX:
+        return []
+    skel = thin(comp)
+    ys, xs = np.nonzero(skel)
+    if len(xs) < BRIDGE_MIN_SKELETON_PX:
+        return []
+    pts = np.stack([xs + 0.5, ys + 0.5], axis=1)
+    pen = max(2.0, cv2.countNonZero(comp) / len(pts))
+    flat = skel.ravel()
+    deg = _POPCOUNT[_codes(flat, np.flatnonzero(flat), _offsets(skel.shape[1]))]
+    out = []
+    for end in pts[deg == 1]:
+        near = pts[np.hypot(*(pts - end).T) <= BRIDGE_DIRECTION_REACH_PX]
+        out.append(_StrokeEnd(end + np.array([x - 2.0, y - 2.0]), _unit(end - near.mean(axis=0)), k, pen))
+    return out
+
+
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
                   rgb: np.ndarray | None = None, others: np.ndarray | None = None
                   ) -> tuple[list[Symbol], list[KeypointWarning]]:
@@ -1517,6 +1636,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
+    if rgb is not None:
+        mask = bridge_gaps(mask, others, config.min_ink_area_px)
     for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:

@@ -1,7 +1,7 @@
 """A simulated RealSense D435 (colour + depth aligned to colour) in the cell's ``SimWorld``.
 
-Renders on demand with pybullet's TinyRenderer (about 70 ms for 640x480 on this machine's
-CPU), converts the non-linear depth buffer to metric depth along the optical axis, and adds
+Renders on demand with pybullet's TinyRenderer (``SimWorld.render``: 140-150 ms for
+640x480 here), converts the non-linear depth buffer to metric depth along the optical axis, and adds
 D435-like depth noise: RMS error growing with z^2, 1 mm quantisation, no depth closer than
 the minimum range or on the far side of depth edges (the stereo shadow), sparse dropouts.
 """
@@ -96,17 +96,10 @@ class SimCamera(Camera):
         self.world.release()
 
     def _read(self, timeout: float) -> Frame:
-        with self.world.lock:
-            client = self.world.require_open(f"camera {self.name}")
-            t = self.world.stamp()
-            _, _, rgba, zbuf, seg = p.getCameraImage(
-                self.config.width, self.config.height, viewMatrix=self._view_matrix(),
-                projectionMatrix=self._projection_matrix(), renderer=p.ER_TINY_RENDERER,
-                physicsClientId=client,
-            )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(self.config.height, self.config.width, 4)[:, :, :3].copy()
-        depth = self._metric_depth(np.asarray(zbuf, dtype=np.float64).reshape(self.config.height, self.config.width))
-        self._segmentation = np.asarray(seg, dtype=np.int32).reshape(self.config.height, self.config.width)
+        t, rgb, zbuf, seg = self.world.render(self.config.width, self.config.height, self._view_matrix(),
+                                              self._projection_matrix(), f"camera {self.name}")
+        depth = self._metric_depth(zbuf.astype(np.float64))
+        self._segmentation = seg
         if self.config.depth_noise:
             depth = self._d435_noise(depth, np.random.default_rng((self.config.seed, self._frame_number)))
         frame = Frame(timestamp=t, frame_number=self._frame_number, rgb=rgb, depth=depth.astype(np.float32))

@@ -9,6 +9,10 @@ Two ways to run time:
 - ``realtime = true``: a physics thread steps on wall-clock deadlines, like hardware that
   moves whether or not anyone watches; the cell keeps the wall clock and device timestamps
   are on it.
+
+Cameras render through ``SimWorld.render``: in this process under the world lock (default), or
+with ``render = "process"`` in a child process that mirrors the world's visual shapes
+(``sim_backends.render_process``), so the physics and every other thread go on meanwhile.
 """
 
 from __future__ import annotations
@@ -21,11 +25,13 @@ from typing import Any
 
 import numpy as np
 import pybullet as p
+from numpy.typing import NDArray
 
 from drivers.cell import Cell, CellContext
 from drivers.config import build_device_config, DeviceSpec
 from drivers.errors import ConfigError, ConnectionLost
 from drivers.poses import Pose, make_pose, quat_to_matrix
+from sim_backends.render_process import RenderProcess, shape_poses, visual_shapes
 from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 
 log = logging.getLogger(__name__)
@@ -44,8 +50,11 @@ class SimWorldConfig:
     physics_hz: float = 240.0
     solver_iterations: int = 80
     realtime: bool = False
+    render: str = "inline"
 
     def __post_init__(self) -> None:
+        if self.render not in ("inline", "process"):
+            raise ConfigError(f"render: '{self.render}' must be 'inline' or 'process'")
         if self.scene not in ("tabletop", "empty"):
             raise ConfigError(f"scene: '{self.scene}' is not a sim scene (tabletop, empty)")
         if self.physics_hz < 240:
@@ -68,6 +77,7 @@ class SimWorld:
         self._wall_start = 0.0
         self._stepper: threading.Thread | None = None
         self._stop_stepper = threading.Event()
+        self._renderer: RenderProcess | None = None
 
     @classmethod
     def of(cls, context: CellContext) -> "SimWorld":
@@ -112,6 +122,9 @@ class SimWorld:
             with self.lock:
                 p.disconnect(self.client)
                 self.client, self.scene, self._stepper = -1, None, None
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
 
     def _open(self) -> None:
         self.client = p.connect(p.DIRECT)
@@ -128,6 +141,8 @@ class SimWorld:
         for _ in range(int(0.3 / self.dt)):  # let the objects settle on the table
             p.stepSimulation(physicsClientId=self.client)
         self._steps, self._wall_start = 0, time.monotonic()
+        if self.config.render == "process":
+            self._renderer = RenderProcess()
         if self.config.realtime:
             self._stop_stepper.clear()
             self._stepper = threading.Thread(target=self._step_in_real_time, name="sim-physics", daemon=True)
@@ -146,6 +161,25 @@ class SimWorld:
                     return
                 p.stepSimulation(physicsClientId=self.client)
                 self._steps += 1
+
+    def render(self, width: int, height: int, view: list[float], projection: list[float],
+               who: str) -> tuple[float, NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:
+        """One TinyRenderer frame: (timestamp [s] of the world state it shows, RGB, OpenGL depth
+        buffer 0..1, segmentation by body id with -1 = nothing); column-major GL matrices."""
+        if self._renderer is None:
+            with self.lock:
+                client = self.require_open(who)
+                t = self.stamp()
+                _, _, rgba, zbuf, seg = p.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
+                                                         renderer=p.ER_TINY_RENDERER, physicsClientId=client)
+            rgb = np.asarray(rgba, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+            return t, rgb, np.asarray(zbuf, np.float32).reshape(height, width), np.asarray(seg, np.int32).reshape(height, width)
+        with self.lock:
+            client = self.require_open(who)
+            t = self.stamp()
+            shapes = visual_shapes(client)
+            poses = shape_poses(client, shapes)
+        return (t, *self._renderer.render(shapes, poses, width, height, view, projection))
 
     def require_open(self, who: str) -> int:
         if self.client < 0:
