@@ -6,6 +6,7 @@ sleeps on it runs faster than real time when nobody watches.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Protocol
 
@@ -35,3 +36,15 @@ class WallClock:
 def sleep_for(clock: Clock, seconds: float) -> None:
     """Sleep ``seconds`` on ``clock``."""
     clock.sleep_until(clock.now() + seconds)
+
+
+def request_realtime(priority: int) -> OSError | None:
+    """Run the calling thread SCHED_FIFO at ``priority`` (Linux applies it per thread for pid 0;
+    needs root or CAP_SYS_NICE). Returns the refusal, or None once granted."""
+    if not hasattr(os, "sched_setscheduler"):
+        return OSError("this platform has no sched_setscheduler")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as e:
+        return e
+    return None

@@ -17,7 +17,6 @@ more than ``max_tracking_error`` apart stops the arm.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,7 +26,7 @@ import numpy as np
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
 
 from drivers.arm import Arm, TcpDelta
-from drivers.clock import Clock, WallClock
+from drivers.clock import Clock, WallClock, request_realtime
 from drivers.errors import DriverError
 from drivers.poses import Pose, make_pose, matrix_to_rotvec, rotvec_to_matrix
 from rovid.motion import GripperAction, MotionStep, Segment, Waypoint, keypoint_cost
@@ -170,11 +169,10 @@ class ControlLoop:
         """Real-time scheduling for this thread (Linux applies it per thread for pid 0), only
         on the wall clock: a sim loop that runs faster than real time must not hog a core."""
         prio = self.config.realtime_priority
-        if prio is None or not isinstance(self.clock, WallClock) or not hasattr(os, "sched_setscheduler"):
+        if prio is None or not isinstance(self.clock, WallClock):
             return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-        except OSError as e:
+        e = request_realtime(prio)
+        if e is not None:
             if not ControlLoop._warned_priority:
                 log.warning("control loop runs without real-time priority (%s); grant CAP_SYS_NICE for lower jitter", e)
                 ControlLoop._warned_priority = True

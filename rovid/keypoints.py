@@ -276,7 +276,28 @@ def _parse_stroke_doc(doc: dict[str, Any]) -> tuple[int, int, list[StrokePath]]:
                                '{"width", "height", "strokes": [{"color", "width", "points"}]}') from e
     if width <= 0 or height <= 0:
         raise ImageFormatError(f"vector-stroke JSON: width and height must be positive, got {width}x{height}")
+    for i, s in enumerate(strokes):
+        _check_stroke_extent(i, s, width, height)
     return width, height, strokes
+
+
+def _check_stroke_extent(i: int, s: StrokePath, width: int, height: int) -> None:
+    """Refuse a stroke (index i) with a point or pen width no drawing on a width x height px
+    canvas has: not finite, or farther off the canvas than the canvas is large (a tablet
+    records a little past its edge, never that far)."""
+    canvas = Region(0, 0, width, height)
+    pen = float(s.widths[0])
+    if not (math.isfinite(pen) and 0 < pen <= max(width, height)):
+        raise ImageFormatError(f"stroke {i}: width {pen!r} px is not in (0, {max(width, height)}] for a "
+                               f"{width}x{height} canvas", canvas)
+    pts = s.points
+    bad = ~np.isfinite(pts).all(axis=1) | (pts[:, 0] < -width) | (pts[:, 0] > 2 * width) \
+        | (pts[:, 1] < -height) | (pts[:, 1] > 2 * height)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ImageFormatError(f"stroke {i}: point {k} ({float(pts[k, 0])!r}, {float(pts[k, 1])!r}) is not finite or lies far off "
+                               f"the {width}x{height} canvas (x in [{-width}, {2 * width}], y in [{-height}, {2 * height}] "
+                               "px expected)", canvas)
 
 
 def _unknown_ink_warnings(unknown: np.ndarray, rgb: np.ndarray) -> tuple[KeypointWarning, ...]:
@@ -1221,6 +1242,9 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     return out
 
 
+BARB_MAX_HEADS = 1.6  # a barb is at most this many typical head lengths (max(14, 8.4 half-widths) px)
+
+
 def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
     """A V whose apex thickened into a blob: one shaft, the rest short free barbs.
 
@@ -1231,9 +1255,12 @@ def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
         return None
     shaft = onward[0] if onward else max(inc, key=lambda i: g.edges[i].length)
     barbs = [i for i in inc if i != shaft]
-    # barbs are shorter than the shaft; when the shaft runs on into a ring or further strokes
-    # its own edge may be short, but a barb is never longer than a head
-    longest = 0.8 * g.edges[shaft].length if not onward else max(0.8 * g.edges[shaft].length, 14.0, 8.4 * g.half_width)
+    # barbs are shorter than the shaft (when the shaft runs on into a ring or further strokes
+    # its own edge may be short) and never longer than a head's barbs: a longer one is the
+    # shaft going on through a thick spot
+    longest = BARB_MAX_HEADS * max(14.0, 8.4 * g.half_width)
+    if not onward:
+        longest = min(longest, 0.8 * g.edges[shaft].length)
     if any(g.edges[i].length > longest for i in barbs):
         return None
     forward = -_direction_at(g.edges[shaft].from_node(n), 2 * g.half_width, max(6.0, 3 * g.half_width))
@@ -1512,8 +1539,8 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
 # ink's hue family (green over orange wood reads yellow, blue over red reads purple): facing
 # stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
 BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
-BRIDGE_MAX_GAP_PX = 10.0
-BRIDGE_MIN_COS = math.cos(math.radians(55.0))  # an end faces a point within this angle of its direction
+BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
+BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 16.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
 BRIDGE_MIN_SKELETON_PX = 4  # fragments down to this length (px) carry the stroke across a gap
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
@@ -1521,22 +1548,21 @@ BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this 
 
 @dataclass
 class _StrokeEnd:
-    """A free end of a thin component: point (image px), outward unit direction (None for a
-    speck), component index, pen width (px)."""
+    """A free end of a thin component: point (image px), outward unit direction, component index."""
 
     xy: np.ndarray
-    direction: np.ndarray | None
+    direction: np.ndarray
     comp: int
-    pen: float
 
 
-def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_area: int) -> np.ndarray:
+def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) -> np.ndarray:
     """The mask with the gaps of broken thin strokes drawn in (a new array), or mask itself
     when there are none.
 
     Two ends of different components at most BRIDGE_MAX_GAP_PX apart are joined, closest
-    first, each end once, when each points at the other (where its direction is known) and
-    the join reaches a stroke of min_area pixels or more that is not the fringe of another
+    first, each end once, by a one-pixel line (the skeleton needs no more), when each points
+    at the other (see _may_join) and
+    the join reaches a stroke at least min_size px long or high that is not the fringe of another
     colour (others: the other colours' masks): the blend at the edges of a blue stroke over
     red reads pink, in pieces that must stay apart.
     """
@@ -1552,7 +1578,7 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_area: int) -> n
     anchored: dict[int, bool] = {}
     for k in np.flatnonzero(near.any(axis=1)):
         ends += _stroke_ends(mask, contours[k], boxes[k], int(k))
-        anchored[int(k)] = cv2.contourArea(contours[k]) >= min_area and not _hugs(mask, others, boxes[k])
+        anchored[int(k)] = max(boxes[k][2:]) >= min_size and not _hugs(mask, others, boxes[k])
     pairs = sorted((float(np.linalg.norm(b.xy - a.xy)), i, j) for i, a in enumerate(ends) for j, b in enumerate(ends)
                    if i < j and a.comp != b.comp and _may_join(a, b))
     group = {k: k for k in anchored}
@@ -1566,7 +1592,7 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_area: int) -> n
                 continue
             out = out.copy() if out is mask else out
             p, q = np.round(a.xy - 0.5).astype(int), np.round(b.xy - 0.5).astype(int)
-            cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1, max(1, int(round(min(a.pen, b.pen)))))
+            cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)  # thin: no thick spot to read as a head
             used |= {i, j}
             group = {k: ga if v == gb else v for k, v in group.items()}
             anchored[ga] = True
@@ -1575,17 +1601,14 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_area: int) -> n
 
 
 def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:
-    """Whether two stroke ends within reach face each other (see bridge_gaps)."""
-    if float(np.linalg.norm(b.xy - a.xy)) > BRIDGE_MAX_GAP_PX:
+    """Whether two stroke ends face each other across a gap (see bridge_gaps): the longer the
+    gap, the straighter at each other they must point; and they point apart."""
+    d = float(np.linalg.norm(b.xy - a.xy))
+    if d > BRIDGE_MAX_GAP_PX or float(np.dot(a.direction, b.direction)) > BRIDGE_MAX_COS:
         return False
-    if a.direction is not None and b.direction is not None and float(np.dot(a.direction, b.direction)) > BRIDGE_MAX_COS:
-        return False
-    return _faces(a.xy, a.direction, b.xy) and _faces(b.xy, b.direction, a.xy)
-
-
-def _faces(p: np.ndarray, direction: np.ndarray | None, q: np.ndarray) -> bool:
-    """Whether a stroke end at p with this outward direction (None: unknown) points at q."""
-    return direction is None or float(np.dot(direction, _unit(q - p))) >= BRIDGE_MIN_COS
+    cos_min = BRIDGE_SHORT_COS if d <= BRIDGE_SHORT_GAP_PX else BRIDGE_LONG_COS
+    ab = _unit(b.xy - a.xy)
+    return float(np.dot(a.direction, ab)) >= cos_min and float(np.dot(b.direction, -ab)) >= cos_min
 
 
 def _hugs(mask: np.ndarray, others: np.ndarray | None, box: np.ndarray) -> bool:
@@ -1617,13 +1640,12 @@ def _stroke_ends(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, k: int)
     if len(xs) < BRIDGE_MIN_SKELETON_PX:
         return []
     pts = np.stack([xs + 0.5, ys + 0.5], axis=1)
-    pen = max(2.0, cv2.countNonZero(comp) / len(pts))
     flat = skel.ravel()
     deg = _POPCOUNT[_codes(flat, np.flatnonzero(flat), _offsets(skel.shape[1]))]
     out = []
     for end in pts[deg == 1]:
         near = pts[np.hypot(*(pts - end).T) <= BRIDGE_DIRECTION_REACH_PX]
-        out.append(_StrokeEnd(end + np.array([x - 2.0, y - 2.0]), _unit(end - near.mean(axis=0)), k, pen))
+        out.append(_StrokeEnd(end + np.array([x - 2.0, y - 2.0]), _unit(end - near.mean(axis=0)), k))
     return out
 
 
@@ -1637,7 +1659,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
     if rgb is not None:
-        mask = bridge_gaps(mask, others, config.min_ink_area_px)
+        mask = bridge_gaps(mask, others, config.digit_max_size_px)
     for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:

@@ -28,6 +28,7 @@ import pybullet as p
 from numpy.typing import NDArray
 
 from drivers.cell import Cell, CellContext
+from drivers.clock import request_realtime
 from drivers.config import build_device_config, DeviceSpec
 from drivers.errors import ConfigError, ConnectionLost
 from drivers.poses import Pose, make_pose, quat_to_matrix
@@ -36,6 +37,7 @@ from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 
 log = logging.getLogger(__name__)
 WORLD_KEY = "sim.world"
+PHYSICS_PRIORITY = 25  # SCHED_FIFO; control loops run at 20
 
 
 @dataclass(frozen=True)
@@ -151,7 +153,12 @@ class SimWorld:
                  ", real time" if self.config.realtime else "")
 
     def _step_in_real_time(self) -> None:
-        """Physics thread: one step per ``dt`` on absolute wall-clock deadlines."""
+        """Physics thread: one step per ``dt`` on absolute wall-clock deadlines, at a real-time
+        priority above the control loops' where Linux grants one (the sim stands in for hardware,
+        which never waits for the software that drives it)."""
+        refused = request_realtime(PHYSICS_PRIORITY)
+        if refused is not None:
+            log.info("sim physics runs without real-time priority (%s)", refused)
         while not self._stop_stepper.is_set():
             delay = self._wall_start + (self._steps + 1) * self.dt - time.monotonic()
             if delay > 0:

@@ -62,9 +62,10 @@ class DaemonProcess(rovid.daemon_process.DaemonProcess):
         return self.terminate(sig, timeout)
 
 
-def sketch_on_sim(object_name: str | None = None, shift: float = 0.12) -> tuple[bytes, str, np.ndarray]:
-    """A PNG sketch, drawn on the default sim cell's top view, moving an object ``shift`` m
-    sideways; also the object's name and its goal (world xy). Uses the same seeded layout the
+def sketch_on_sim(object_name: str | None = None, shift: float = 0.12, config: str | None = None) -> tuple[bytes, str, np.ndarray]:
+    """A PNG sketch, drawn on the top view of the sim cell (``config``: its cell file, default the
+    single-arm one), moving an object ``shift`` m sideways towards y = 0 (away from it when
+    negative); also the object's name and its goal (world xy). Uses the same seeded layout the
     daemon builds."""
     import cv2
 
@@ -73,7 +74,7 @@ def sketch_on_sim(object_name: str | None = None, shift: float = 0.12) -> tuple[
     from rovid.sketch_synth import ArrowSpec, DrawOptions, Style, draw_sketch
     from sim_backends.world import world_of
 
-    cell = build_cell(resolve_config("sim", None))
+    cell = build_cell(resolve_config("sim", config))
     with cell:
         world, cam = world_of(cell), cell.cameras["top"]
         poses = world.object_poses()

@@ -252,8 +252,6 @@ def test_parse_program_known_escapes(variables, code: str) -> None:
         parse_program(code, variables)
 
 
-@pytest.mark.xfail(strict=True, reason="rovid/keypoints.py: extract() raises ValueError (not KeypointError) for strokes "
-                                        "with huge finite coordinates; the daemon answers code 'internal'")
 def test_extract_refuses_huge_stroke_coordinates_with_a_keypoint_error() -> None:
     from rovid.instruction import DEFAULT_PALETTE, KeypointError
     from rovid.keypoints import extract
