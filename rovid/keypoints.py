@@ -1567,6 +1567,7 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
     red reads pink, in pieces that must stay apart.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    contours = [c for c in contours if _thin_enough(c)]
     boxes = np.array([cv2.boundingRect(c) for c in contours]).reshape(-1, 4)
     if len(boxes) < 2:
         return mask
@@ -1598,6 +1599,16 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
             anchored[ga] = True
             joined = True
     return out
+
+
+def _thin_enough(contour: np.ndarray) -> bool:
+    """A cheap screen before _stroke_ends: whether an outer contour can be a thin stroke's
+    piece: BRIDGE_MIN_SKELETON_PX or more long, and no wider on average (twice its area over
+    its perimeter, px) than a thin pen."""
+    _, _, w, h = cv2.boundingRect(contour)
+    if max(w, h) < BRIDGE_MIN_SKELETON_PX:
+        return False
+    return 2.0 * cv2.contourArea(contour) <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1) * cv2.arcLength(contour, True)
 
 
 def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:
