@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -61,7 +60,8 @@ def add_client_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("sketch", type=Path)
     p.add_argument("--camera", default="top")
     p.add_argument("--style", choices=("geometric", "loose"))
-    p.add_argument("--arm")
+    p.add_argument("--arm", help="the arm undigited symbols go to (default: the cell's first)")
+    p.add_argument("--planner", choices=("symbolic", "vlm"), help="default: the daemon's (vlm where it has one configured)")
     p.add_argument("--request-id")
     p.add_argument("--wait", action="store_true", help="follow the job's events until it ends; exit status from its outcome")
     p.set_defaults(func=cmd_submit)
@@ -92,50 +92,52 @@ def cmd_submit(args: argparse.Namespace) -> int:
     if encoding is None:
         print(f"rovid submit: {args.sketch} is not .png, .jpg or .json", file=sys.stderr)
         return 2
-    attachment = {"camera": args.camera, "style": args.style, "arm": args.arm, "planner": None,
+    attachment = {"camera": args.camera, "style": args.style, "arm": args.arm, "planner": args.planner,
                   "request_id": args.request_id or f"cli-{time.time_ns()}"}
     prefix = f"rovi/{args.cell}"
     with _session(args) as session:
         events: list[dict[str, Any]] = []
-        done = threading.Event()
-
-        def on_event(sample: zenoh.Sample) -> None:
-            events.append(json.loads(sample.payload.to_bytes()))
-            if events[-1]["state"] in FINAL:
-                done.set()
-
-        sub = session.declare_subscriber(f"{prefix}/jobs/*/events", on_event) if args.wait else None
+        sub = session.declare_subscriber(f"{prefix}/jobs/*/events", lambda s: events.append(json.loads(s.payload.to_bytes()))) \
+            if args.wait else None  # before submitting: the job's first events follow the reply at once
         reply = ask_json(session, f"{prefix}/jobs/submit", payload=args.sketch.read_bytes(), encoding=encoding,
                          attachment=attachment, timeout=args.timeout)
         if "error" in reply:
             _print(args, reply, f"rejected ({reply['error']['code']}): {reply['error']['message']}")
             return 1
         job_id = reply["job_id"]
-        if not args.wait:
+        if sub is None:
             _print(args, reply, f"job {job_id} {reply['state']}")
             return 0
-        return _follow(args, session, sub, events, done, job_id, prefix)
+        try:
+            record = _follow(args, session, events, job_id, prefix)
+        finally:
+            sub.undeclare()
+    final = record.get("state", "unknown")
+    reason = f": {record['reason']}" if record.get("reason") else ""
+    _print(args, record, f"\njob {job_id} {final}{reason}")
+    return 0 if final == "succeeded" else 1
 
 
-def _follow(args: argparse.Namespace, session: zenoh.Session, sub: Any, events: list[dict[str, Any]], done: threading.Event,
-            job_id: str, prefix: str) -> int:
-    shown = 0
-    while not done.wait(0.2):
-        mine = [e for e in events if e["job_id"] == job_id]
+def _follow(args: argparse.Namespace, session: zenoh.Session, events: list[dict[str, Any]], job_id: str, prefix: str,
+            poll: float = 5.0) -> dict[str, Any]:
+    """Draw the job's events as a progress bar until it ends; its final record. Every ``poll``
+    seconds the record is asked for too, so a missed event cannot hang the client and a
+    daemon that went away ends it with ``NoAnswer``."""
+    shown, last_poll = 0, time.monotonic()
+    while True:
+        mine = [e for e in list(events) if e.get("job_id") == job_id]
         for e in mine[shown:]:
             if not args.json:
                 _bar(e)
         shown = len(mine)
-        if done.is_set():
+        if any(e.get("state") in FINAL for e in mine):
             break
-    record = ask_json(session, f"{prefix}/jobs/{job_id}", timeout=args.timeout)
-    sub.undeclare()
-    final = record.get("state", "unknown")
-    if not args.json:
-        print(f"\njob {job_id} {final}{': ' + record.get('reason', '') if record.get('reason') else ''}")
-    else:
-        print(json.dumps(record))
-    return 0 if final == "succeeded" else 1
+        if time.monotonic() - last_poll > poll:
+            last_poll = time.monotonic()
+            if ask_json(session, f"{prefix}/jobs/{job_id}", timeout=args.timeout).get("state") in FINAL:
+                break
+        time.sleep(0.1)
+    return ask_json(session, f"{prefix}/jobs/{job_id}", timeout=args.timeout)
 
 
 def _bar(e: dict[str, Any], width: int = 30) -> None:
