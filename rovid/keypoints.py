@@ -1542,8 +1542,9 @@ BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2
 BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
 BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 16.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
-BRIDGE_MIN_SKELETON_PX = 8  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
+BRIDGE_MIN_SKELETON_PX = 5  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
+BRIDGE_MAX_PIECES = 3  # a gap is crossed by at most this many fragments
 
 
 @dataclass
@@ -1561,10 +1562,9 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
 
     Two ends of different components at most BRIDGE_MAX_GAP_PX apart are joined, closest
     first, each end once, by a one-pixel line (the skeleton needs no more), when each points
-    at the other (see _may_join) and
-    the join reaches a stroke at least min_size px long or high that is not the fringe of another
-    colour (others: the other colours' masks): the blend at the edges of a blue stroke over
-    red reads pink, in pieces that must stay apart.
+    at the other (see _may_join) and the join reaches a stroke at least min_size px wide or
+    high that is not the fringe of another colour (others: the other colours' masks): the
+    blend at the edges of a blue stroke over red reads pink, in pieces that must stay apart.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     contours = [c for c in contours if _thin_enough(c)]
@@ -1575,11 +1575,16 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
     lo, hi = boxes[:, :2] - g, boxes[:, :2] + boxes[:, 2:] + g
     near = np.all((lo[:, None] <= boxes[None, :, :2] + boxes[None, :, 2:]) & (boxes[None, :, :2] <= hi[:, None]), axis=2)
     np.fill_diagonal(near, False)
+    anchored = {int(k): not _hugs(mask, others, boxes[k])
+                for k in np.flatnonzero((boxes[:, 2:].max(axis=1) >= min_size) & near.any(axis=1))}
+    reach = np.zeros(len(boxes), bool)
+    reach[[k for k, a in anchored.items() if a]] = True
+    for _ in range(BRIDGE_MAX_PIECES):  # only pieces a chain of joins from an anchor can reach
+        reach |= near[reach].any(axis=0)
     ends: list[_StrokeEnd] = []
-    anchored: dict[int, bool] = {}
-    for k in np.flatnonzero(near.any(axis=1)):
+    for k in np.flatnonzero(reach):
         ends += _stroke_ends(mask, contours[k], boxes[k], int(k))
-        anchored[int(k)] = max(boxes[k][2:]) >= min_size and not _hugs(mask, others, boxes[k])
+        anchored.setdefault(int(k), False)
     pairs = sorted((float(np.linalg.norm(b.xy - a.xy)), i, j) for i, a in enumerate(ends) for j, b in enumerate(ends)
                    if i < j and a.comp != b.comp and _may_join(a, b))
     group = {k: k for k in anchored}
@@ -1603,12 +1608,13 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
 
 def _thin_enough(contour: np.ndarray) -> bool:
     """A cheap screen before _stroke_ends: whether an outer contour can be a thin stroke's
-    piece: BRIDGE_MIN_SKELETON_PX or more long, and no wider on average (twice its area over
-    its perimeter, px) than a thin pen."""
+    piece: BRIDGE_MIN_SKELETON_PX or more long, and its mean width (twice its area over its
+    perimeter, px) at most twice a thin pen's."""
     _, _, w, h = cv2.boundingRect(contour)
     if max(w, h) < BRIDGE_MIN_SKELETON_PX:
         return False
-    return 2.0 * cv2.contourArea(contour) <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1) * cv2.arcLength(contour, True)
+    mean_width = 2.0 * cv2.contourArea(contour) / max(cv2.arcLength(contour, True), 1.0)
+    return mean_width <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1)
 
 
 def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:

@@ -1,6 +1,6 @@
 """Keypoint fixes for known failure cases: digits only when pen-drawn, short thick arrows with a
-tail ring, a V whose barb runs back along the shaft, exact sketch layers at any opacity, and the
-benchmark's input forms."""
+tail ring, a V whose barb runs back along the shaft, exact sketch layers at any opacity, the
+benchmark's input forms, thin strokes broken by JPEG blending, and thick spots mid-shaft."""
 
 from __future__ import annotations
 
@@ -160,3 +160,61 @@ def test_fringe_of_a_ring_over_an_object_of_another_step_hue_is_no_symbol(width:
                      seed=5, jpeg_quality=70)
     ins = kp.extract(sk.image)
     assert [(s.step, type(x).__name__) for s in ins.steps for x in s.symbols] == [(1, "Circle")]
+
+
+def _broken_line(gap: float, pen: int = 2) -> np.ndarray:
+    """A thin stroke from (20, 50) to (180, 50) with a gap of `gap` px in the middle."""
+    m = np.zeros((100, 200), np.uint8)
+    mid = 100.0
+    cv2.line(m, (20, 50), (int(mid - gap / 2), 50), 1, pen)
+    cv2.line(m, (int(mid + gap / 2), 50), (180, 50), 1, pen)
+    return m
+
+
+@pytest.mark.parametrize("gap", [4.0, 9.0, 13.0])
+def test_a_thin_stroke_broken_by_blending_is_bridged(gap: float) -> None:
+    bridged = kp.bridge_gaps(_broken_line(gap), None, 34.0)
+    assert cv2.connectedComponents(bridged)[0] - 1 == 1
+
+
+def test_bridging_leaves_far_apart_and_non_facing_ends_alone() -> None:
+    m = _broken_line(24.0)  # too far
+    assert kp.bridge_gaps(m, None, 34.0) is m
+    side = np.zeros((100, 200), np.uint8)  # a stroke ending beside another that runs past it
+    cv2.line(side, (20, 50), (180, 50), 1, 2)
+    cv2.line(side, (100, 56), (100, 95), 1, 2)
+    assert kp.bridge_gaps(side, None, 34.0) is side
+    thick = _broken_line(6.0, pen=7)  # a wide pen does not break so: never bridged
+    assert kp.bridge_gaps(thick, None, 34.0) is thick
+
+
+def test_fringe_pieces_along_another_colours_stroke_are_not_bridged() -> None:
+    """The pink blend on both sides of a thin blue stroke over red stays in pieces."""
+    blue = np.zeros((100, 200), np.uint8)
+    cv2.line(blue, (10, 50), (190, 50), 1, 2)
+    pink = np.zeros_like(blue)
+    for x0 in (30, 75, 120):
+        cv2.line(pink, (x0, 47), (x0 + 40, 47), 1, 1)
+    assert kp.bridge_gaps(pink, blue, 34.0) is pink
+
+
+# Benchmark cases that failed before thin strokes were bridged (2-px pens broken by their blend
+# with the background: a rotation arrow's shaft over wood, a shaft over a green box).
+BRIDGED_CASES = [(0, "loose", 13), (1, "loose", 53)]
+
+
+@pytest.mark.parametrize("seed,style,index", BRIDGED_CASES)
+def test_former_broken_thin_stroke_cases_now_match_every_symbol(seed: int, style: str, index: int) -> None:
+    test_former_benchmark_failures_now_match_every_symbol(seed, style, index)
+
+
+def test_thin_arrow_across_a_red_object_keeps_its_direction() -> None:
+    """Benchmark case 11 (seed 1, geometric, 1280x720): a 2-px blue arrow over a red ellipse
+    reads purple there, in pieces with a thick spot where they are joined; the spot is no
+    head (its "barb" is the rest of the shaft), so the arrow keeps its tail and head. The green
+    arrow leaving a circle is broken by its blend with the wood and bridged too."""
+    sk = make_case(11, Style.GEOMETRIC, [ProceduralClutter(), ProceduralClutter()], seed=1)
+    ins = kp.extract(sk.image)
+    truth = [t for t in _items(sk.truth) if t.step in (1, 2)]
+    pred = [p for p in _items(ins) if p.step in (1, 2)]
+    assert len(_match(truth, pred)) == len(truth) == len(pred) == 3
