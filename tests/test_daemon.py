@@ -115,25 +115,27 @@ def test_rate_limit_and_cancel_queued(dry: DaemonProcess, sketch: bytes) -> None
 def test_estop_mid_job_stops_the_arm_and_refuses_jobs(tmp_path: Path, sketch: bytes) -> None:
     d = DaemonProcess(tmp_path).start()
     try:
-        states: list[dict] = []
-        d.session.declare_subscriber("rovi/sim/arms/xarm6/state", lambda s: states.append(json.loads(s.payload.to_bytes())))
+        states: list[tuple[float, dict]] = []  # (arrival [s, monotonic], state)
+        d.session.declare_subscriber("rovi/sim/arms/xarm6/state",
+                                     lambda s: states.append((time.monotonic(), json.loads(s.payload.to_bytes()))))
         job = d.submit(sketch)
         d.wait_state(job["job_id"], ("executing",))
         time.sleep(1.5)  # moving now
-        pressed = time.time()
+        before = [np.array(s["tcp"]["xyz"]) for _, s in states[-6:]]
+        assert max(np.linalg.norm(p - before[0]) for p in before) > 0.005, "the arm was moving when the e-stop came"
         assert d.json("estop") == {"estop": True}
+        answered = time.monotonic()
         time.sleep(0.6)
-        after = [s for s in states if s["time"] > 0]
-        faulted = [s for s in after if s["fault_code"] != 0]
-        assert faulted, "the arm reports the e-stop"
-        tail = [np.array(s["tcp"]["xyz"]) for s in after[-8:]]
-        assert max(np.linalg.norm(p - tail[0]) for p in tail) < 0.002, "the arm is still"
+        period = 0.05  # 20 Hz: the control loop's and the state publication's
+        settled = [s for t, s in states if t > answered + 2 * period]  # one period to stop, one to publish it
+        assert len(settled) >= 5 and all(s["fault_code"] != 0 for s in settled), "the arm reports the e-stop"
+        xyz = [np.array(s["tcp"]["xyz"]) for s in settled]
+        assert max(np.linalg.norm(p - xyz[0]) for p in xyz) < 0.001, "the arm stood still one period after the e-stop"
         record = d.wait_state(job["job_id"], ("failed",), timeout=10)
         assert "e-stop" in record["reason"]
         assert d.submit(sketch)["error"]["code"] == "estop_engaged"
         assert d.json("estop/release") == {"estop": False}
         assert "job_id" in d.submit(sketch)
-        assert pressed
     finally:
         d.stop()
 

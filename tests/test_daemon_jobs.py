@@ -124,3 +124,22 @@ def test_previews_and_snapshots_go_on_while_an_arm_moves(tmp_path: Path) -> None
     moving = [t for t in previews if first_time(record, "executing") <= t <= final_time(record)]
     assert record["state"] == "succeeded", record["reason"]
     assert len(moving) >= 2, f"{len(moving)} previews while the arm moved"
+
+
+def test_sigterm_with_two_jobs_running_interrupts_both_within_two_seconds(tmp_path: Path) -> None:
+    import sqlite3
+
+    config = dual_cell_with_the_ur5_at(tmp_path, 0.5)
+    left, _, _ = sketch_on_sim("orange_box", config=config)
+    right, _, _ = sketch_on_sim("yellow_can", shift=-0.1, config=config)
+    d = DaemonProcess(tmp_path, "--config", config).start()
+    jobs = [d.submit(left, arm="xarm6")["job_id"], d.submit(right, arm="ur5")["job_id"]]
+    try:
+        for job in jobs:
+            d.wait_state(job, ("executing",), timeout=60)
+    finally:
+        took = d.stop()
+    assert took < 3.0, f"SIGTERM took {took:.1f} s"
+    with sqlite3.connect(d.journal) as db:
+        states = dict(db.execute("SELECT job_id, state FROM jobs"))
+    assert [states[j] for j in jobs] == ["interrupted", "interrupted"]
