@@ -249,6 +249,8 @@ class Daemon:
                 self._parsed[record.job_id] = instruction  # the job thread need not parse it again
             self._publish(f"{self.prefix}/jobs/{record.job_id}/events", json.dumps(JobEvent(record.job_id, "queued").to_dict()).encode())
             self._queue.add(record.job_id, arms)
+            log.info("job %s queued: client %s, camera %s, arm(s) %s, %d step(s), %d bytes %s", record.job_id, options.client,
+                     options.camera, ",".join(sorted(arms)), len(instruction.steps), len(payload), encoding)
             self._work.set()
         return {"job_id": record.job_id, "state": record.state}
 
@@ -331,6 +333,9 @@ class Daemon:
     # -- jobs ------------------------------------------------------------------------------------
     def _record(self, event: JobEvent, plan: dict[str, Any] | None = None, result: dict[str, Any] | None = None) -> None:
         d = event.to_dict()
+        if event.state in FINAL:
+            level = logging.INFO if event.state == "succeeded" else logging.WARNING
+            log.log(level, "job %s %s%s", event.job_id, event.state, f": {event.reason}" if event.reason else "")
         self.journal.update(event.job_id, d, plan, result)
         self._publish(f"{self.prefix}/jobs/{event.job_id}/events", json.dumps(d).encode())
 
@@ -355,6 +360,7 @@ class Daemon:
                                               daemon=True)
                 with self._lock:
                     self._jobs[job.job_id] = job
+                log.info("job %s started on arm(s) %s", job.job_id, ",".join(pipeline.arms))
                 job.thread.start()
 
     def _default_planner(self) -> str:
