@@ -83,8 +83,15 @@ def run_daemon_cmd(args: argparse.Namespace) -> int:
     from rovid.zenoh_config import config_from_args
 
     config = DaemonConfig(backend=args.backend, config=args.config, journal=args.journal, zenoh=config_from_args(args),
-                          skip_motion=args.skip_motion, preview_hz=args.preview_hz)
+                          skip_motion=args.skip_motion, preview_hz=args.preview_hz, keep_payloads=args.keep_payloads)
     return run_daemon(config)
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -100,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--journal", default="rovid-journal.sqlite", metavar="PATH", help="the job journal (SQLite)")
     parser.add_argument("--preview-hz", type=float, default=0.5, help="camera preview rate [Hz], 0 = off")
     parser.add_argument("--skip-motion", action="store_true", help="plan jobs without moving (dry runs, API benchmarks)")
+    parser.add_argument("--keep-payloads", type=_non_negative_int, default=1000, metavar="N",
+                        help="keep the sketches of the newest N finished jobs in the journal (default 1000); "
+                             "older jobs keep their records, hashes, plans and events")
     add_zenoh_args(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     add_client_parsers(sub)

@@ -65,6 +65,7 @@ class DaemonConfig:
     state_hz: float = 20.0
     preview_hz: float = 0.5
     skip_motion: bool = False  # plan jobs but do not move (API benchmarks, dry runs)
+    keep_payloads: int = 1000  # finished jobs whose sketches the journal keeps (records, hashes and events stay)
 
 
 @dataclass
@@ -110,6 +111,7 @@ class Daemon:
         interrupted = self.journal.recover()
         if interrupted:
             log.warning("jobs interrupted by the last shutdown: %s", ", ".join(interrupted))
+        self._prune()
         self.cell.connect()
         self.base = Pipeline(self.cell, config=PipelineConfig())
         for arm in self.cell.arms:
@@ -393,6 +395,12 @@ class Daemon:
                 self._jobs.pop(job_id, None)
             self._queue.finish(job_id)
             self._work.set()
+            self._prune()
+
+    def _prune(self) -> None:
+        dropped = self.journal.prune_payloads(self.config.keep_payloads)
+        if dropped:
+            log.info("journal: dropped the sketches of %d old job(s), keeping the newest %d", dropped, self.config.keep_payloads)
 
     def _on_job_event(self, event: JobEvent) -> None:
         if event.state in ("succeeded", "failed", "cancelled"):

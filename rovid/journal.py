@@ -167,6 +167,7 @@ class Journal:
             return self._get(job_id)
 
     def payload(self, job_id: str) -> bytes:
+        """The sketch as submitted; KeyError once ``prune_payloads`` dropped it."""
         with self._lock:
             row = self._db.execute("SELECT payload FROM payloads WHERE job_id=?", (job_id,)).fetchone()
         if row is None:
@@ -187,6 +188,15 @@ class Journal:
         """Queued job ids, oldest first (FIFO)."""
         with self._lock:
             return [r[0] for r in self._db.execute("SELECT job_id FROM jobs WHERE state='queued' ORDER BY seq")]
+
+    def prune_payloads(self, keep: int) -> int:
+        """Delete the payloads of all but the newest ``keep`` finished jobs (their records, hashes,
+        plans and events stay; queued and running jobs keep theirs); returns how many went."""
+        with self._lock, self._transaction():
+            cursor = self._db.execute(
+                f"DELETE FROM payloads WHERE job_id IN (SELECT job_id FROM jobs WHERE state IN {FINAL} "
+                "ORDER BY seq DESC LIMIT -1 OFFSET ?)", (keep,))
+            return cursor.rowcount
 
     def _event(self, job_id: str, event: dict[str, Any]) -> None:
         self._db.execute("INSERT INTO events (job_id, time, event) VALUES (?, ?, ?)",

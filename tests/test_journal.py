@@ -6,6 +6,8 @@ import json
 import sqlite3
 from pathlib import Path
 
+import pytest
+
 from rovid.journal import SCHEMA_VERSION, Journal
 
 V1_SCHEMA = """
@@ -88,4 +90,19 @@ def test_a_submit_that_fails_half_way_leaves_nothing_behind(tmp_path: Path, monk
         pass
     monkeypatch.undo()
     assert j.queued() == [] and j.jobs() == [], "the job row and its payload were rolled back together"
+    j.close()
+
+
+def test_pruning_drops_old_finished_payloads_only(tmp_path: Path) -> None:
+    j = Journal(tmp_path / "j.sqlite")
+    ids = [submit(j, f"p{i}".encode())[0].job_id for i in range(5)]
+    for job_id in ids[:4]:
+        j.update(job_id, {"job_id": job_id, "state": "succeeded"})
+    assert j.prune_payloads(keep=2) == 2
+    assert [j.payload(i) for i in ids[2:]] == [b"p2", b"p3", b"p4"], "the newest finished and the queued job keep theirs"
+    for old in ids[:2]:
+        with pytest.raises(KeyError):
+            j.payload(old)
+        assert j.get(old).payload_sha256 and [e["state"] for e in j.events(old)] == ["queued", "succeeded"]
+    assert j.prune_payloads(keep=2) == 0
     j.close()
