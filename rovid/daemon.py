@@ -129,7 +129,7 @@ class Daemon:
             self._threads.append(t)
         self._work.set()
         notify("READY=1")
-        notify(f"STATUS=cell {self.cell.name}: {len(self.cell.arms)} arm(s), {len(self.cell.cameras)} camera(s)")
+        self._status()
         log.info("rovid ready: cell %s, keys %s/**, journal %s", self.cell.name, self.prefix, self.config.journal)
 
     def install_signal_handlers(self) -> None:
@@ -364,6 +364,7 @@ class Daemon:
                     self._jobs[job.job_id] = job
                 log.info("job %s started on arm(s) %s", job.job_id, ",".join(pipeline.arms))
                 job.thread.start()
+                self._status()
 
     def _default_planner(self) -> str:
         """A job with planner null: the VLM where one is configured, else the symbolic planner."""
@@ -396,6 +397,14 @@ class Daemon:
             self._queue.finish(job_id)
             self._work.set()
             self._prune()
+            self._status()
+
+    def _status(self) -> None:
+        """The line ``systemctl status rovid`` shows."""
+        busy = self._queue.running()
+        running = ", ".join(f"{arm}: {job}" for arm, job in sorted(busy.items())) or "idle"
+        notify(f"STATUS=cell {self.cell.name}: {len(self.cell.arms)} arm(s), {len(self.cell.cameras)} camera(s); "
+               f"{running}; {len(self._queue)} queued")
 
     def _prune(self) -> None:
         dropped = self.journal.prune_payloads(self.config.keep_payloads)

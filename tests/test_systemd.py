@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from daemon_harness import DaemonProcess
+from daemon_harness import DaemonProcess, sketch_on_sim
 from rovid.control_loop import LoopConfig
 from rovid.sd_notify import notify, watchdog_interval
 from rovid.zenoh_config import zenoh_config
@@ -242,7 +242,11 @@ def test_daemon_sends_ready_once_serving_then_watchdog_pings(tmp_path: Path, soc
             assert len(pings) >= 3, f"WATCHDOG_USEC=1 s: a ping every 0.5 s, got {len(pings)} in 2.2 s"
             assert max(b - a for a, b in zip(pings, pings[1:])) < 1.0, "each ping within the watchdog period"
             assert answered_at_ready == [True], "the daemon answers queries as soon as it says READY=1"
-            assert any(m.startswith("STATUS=cell sim") for m in listener.texts())
+            assert "STATUS=cell sim: 1 arm(s), 2 camera(s); idle; 0 queued" in listener.texts()
+            job = d.submit(sketch_on_sim()[0])["job_id"]
+            d.wait_state(job, ("succeeded",))
+            assert listener.wait_for(f"STATUS=cell sim: 1 arm(s), 2 camera(s); xarm6: {job}; 0 queued", timeout=5.0), \
+                "the status line names the running job"
         finally:
             d.stop()
         assert listener.wait_for("STOPPING=1", timeout=2.0), "SIGTERM: STOPPING=1"
