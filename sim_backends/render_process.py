@@ -16,6 +16,7 @@ Protocol on the child's stdin / stdout: pickled messages, each behind its 8-byte
 
 from __future__ import annotations
 
+import logging
 import pickle
 import struct
 import subprocess
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 
 from drivers.errors import ConnectionLost
 
+log = logging.getLogger(__name__)
 Xyz = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
@@ -73,18 +75,25 @@ def shape_poses(client: int, shapes: list[VisualShape]) -> list[tuple[Xyz, Quat]
 
 
 class RenderProcess:
-    """The parent's side: one child, one request at a time (a lock orders the callers)."""
+    """The parent's side: one child, one request at a time (a lock orders the callers). A child
+    that died fails the frame it was asked for, and the next frame starts a new one."""
 
     def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._start()
+
+    def _start(self) -> None:
         self._proc = subprocess.Popen([sys.executable, "-m", "sim_backends.render_process"], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE)
-        self._lock = threading.Lock()
         self._shapes: list[VisualShape] = []
 
     def render(self, shapes: list[VisualShape], poses: list[tuple[Xyz, Quat]], width: int, height: int,
                view: list[float], projection: list[float]) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:
         """RGB, OpenGL depth buffer and segmentation (parent body ids, -1 = none) of one frame."""
         with self._lock:
+            if self._proc.poll() is not None:
+                log.warning("the sim render process had exited (code %s); starting a new one", self._proc.returncode)
+                self._start()
             if shapes != self._shapes:  # bodies came or went, or a colour changed
                 self._ask(("scene", shapes))
                 self._shapes = shapes

@@ -64,7 +64,7 @@ def test_the_other_threads_run_while_the_child_renders() -> None:
     assert render_rate > 0.3 * idle_rate, f"a Python thread ran at {render_rate / idle_rate:.0%} of its pace during frames"
 
 
-def test_bodies_added_later_are_rendered_and_a_dead_child_is_a_connection_error() -> None:
+def test_bodies_added_later_are_rendered_and_a_dead_child_is_replaced() -> None:
     from sim_backends.scene import ObjectSpec
 
     with sim_cell("process") as cell:
@@ -75,8 +75,25 @@ def test_bodies_added_later_are_rendered_and_a_dead_child_is_a_connection_error(
         assert (cam.true_segmentation == body).sum() > 400, "the new cube shows in the next frame"
         world._renderer._proc.kill()
         world._renderer._proc.wait()
+        again = cam.read(timeout=5.0)
+        assert again.rgb.std() > 10 and (cam.true_segmentation == body).sum() > 400, "a new child renders the same world"
+
+
+def test_a_child_that_dies_during_a_frame_is_a_connection_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import subprocess
+    import sys
+
+    from sim_backends import render_process
+
+    with sim_cell("process") as cell:
+        renderer = world_of(cell)._renderer
+        renderer._proc.kill()
+        renderer._proc.wait()
+        popen = subprocess.Popen
+        monkeypatch.setattr(render_process.subprocess, "Popen", lambda *_a, **kw: popen(
+            [sys.executable, "-c", "import sys; sys.stdin.buffer.read(8)"], **kw))  # reads a request, dies without answering
         with pytest.raises(ConnectionLost, match="render process stopped"):
-            cam.read(timeout=5.0)
+            cell.cameras["top"].read(timeout=5.0)
 
 
 def test_an_unknown_render_mode_names_the_choices() -> None:
