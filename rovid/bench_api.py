@@ -75,7 +75,7 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 def _in_process_breakdown(sketches: list[bytes], folder: Path, reps: int = 3) -> dict[str, float | None]:
     """Where the daemon's submit time goes, measured here on the same sketches [ms, p50]: PNG
-    decode, keypoint extraction, the journal's committed insert (WAL, synchronous=FULL)."""
+    decode, keypoint extraction, the journal's committed submit (payload file + WAL row, synchronous=NORMAL)."""
     from drivers.camera import Intrinsics
     from rovid.api import decode_sketch
     from rovid.journal import Journal

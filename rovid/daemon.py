@@ -138,9 +138,11 @@ class Daemon:
             signal.signal(sig, lambda *_: self._stop.set())
 
     def serve(self) -> None:
-        """Block until SIGTERM / SIGINT, sending systemd watchdog pings meanwhile."""
+        """Block until SIGTERM / SIGINT, sending systemd watchdog pings and checkpointing the
+        journal meanwhile."""
         interval = watchdog_interval() or 1.0
         while not self._stop.wait(interval):
+            self.journal.checkpoint()
             dead = [t.name for t in self._threads if not t.is_alive()]
             if dead:  # no more pings: systemd's watchdog kills and restarts a daemon that cannot run jobs
                 log.error("thread(s) %s died; withholding the systemd watchdog ping", ", ".join(dead))
@@ -277,8 +279,11 @@ class Daemon:
                 self._record(JobEvent(job_id, "failed", reason=f"on restart: {e}"))
 
     def _sketch(self, job_id: str, record: JobRecord) -> np.ndarray | dict[str, Any]:
-        return decode_sketch(self.journal.payload(job_id), record.encoding, self.cell.cameras[record.camera].intrinsics,
-                             self.config.max_payload)
+        try:
+            payload = self.journal.payload(job_id)
+        except (KeyError, ValueError) as e:
+            raise ApiError("payload_lost", str(e).strip("'\"")) from e
+        return decode_sketch(payload, record.encoding, self.cell.cameras[record.camera].intrinsics, self.config.max_payload)
 
     def _cancel(self, job_id: str) -> dict[str, Any]:
         record = self.journal.get(job_id)
@@ -397,6 +402,7 @@ class Daemon:
             self._queue.finish(job_id)
             self._work.set()
             self._prune()
+            self.journal.checkpoint()  # here, off the submit path, while the log is short
             self._status()
 
     def _status(self) -> None:

@@ -1,7 +1,9 @@
-"""rovid.journal on a real SQLite file: records, FIFO queue, recovery, the v1 -> v2 migration."""
+"""rovid.journal on a real SQLite file and payload folder: records, FIFO queue, recovery,
+migrations from versions 1 and 2, retention, damaged payloads, a bounded write-ahead log."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 from pathlib import Path
@@ -61,12 +63,18 @@ def test_the_queue_reads_an_index_not_the_payloads(tmp_path: Path) -> None:
     assert "jobs_by_state" in plan and "payload" not in columns
 
 
-def test_a_version_1_journal_is_migrated_with_its_payloads(tmp_path: Path) -> None:
-    path = tmp_path / "v1.sqlite"
+@pytest.mark.parametrize("version", [1, 2])
+def test_an_older_journal_is_migrated_with_its_payloads(tmp_path: Path, version: int) -> None:
+    path, old = tmp_path / f"v{version}.sqlite", b"\x89PNG old"
     with sqlite3.connect(path) as db:
         db.executescript(V1_SCHEMA)
         db.execute("INSERT INTO jobs (job_id, client, camera, options, encoding, payload, payload_sha256, state, created, updated) "
-                   "VALUES ('old', 'tablet', 'top', ?, 'image/png', ?, 'sha', 'queued', 1.0, 1.0)", (json.dumps({}), b"\x89PNG old"))
+                   "VALUES ('old', 'tablet', 'top', ?, 'image/png', ?, ?, 'queued', 1.0, 1.0)",
+                   (json.dumps({}), old, hashlib.sha256(old).hexdigest()))
+        if version == 2:
+            db.executescript("CREATE TABLE payloads (job_id TEXT PRIMARY KEY, payload BLOB NOT NULL);"
+                             "INSERT INTO payloads SELECT job_id, payload FROM jobs; ALTER TABLE jobs DROP COLUMN payload;"
+                             "PRAGMA user_version=2;")
     j = Journal(path)
     assert j.queued() == ["old"] and j.payload("old") == b"\x89PNG old"
     new, _ = submit(j, b"new")
@@ -75,6 +83,7 @@ def test_a_version_1_journal_is_migrated_with_its_payloads(tmp_path: Path) -> No
     with sqlite3.connect(path) as db:
         assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         assert "payload" not in [r[1] for r in db.execute("PRAGMA table_info(jobs)")]
+        assert "payloads" not in {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
 
 
 def test_a_submit_that_fails_half_way_leaves_nothing_behind(tmp_path: Path, monkeypatch) -> None:
@@ -89,7 +98,35 @@ def test_a_submit_that_fails_half_way_leaves_nothing_behind(tmp_path: Path, monk
     except sqlite3.OperationalError:
         pass
     monkeypatch.undo()
-    assert j.queued() == [] and j.jobs() == [], "the job row and its payload were rolled back together"
+    assert j.queued() == [] and j.jobs() == [], "the job row and its events were rolled back together"
+    assert list(j.payload_dir.iterdir()) == [], "and its payload file went with them"
+    j.close()
+
+
+def test_orphan_and_damaged_payload_files(tmp_path: Path) -> None:
+    j = Journal(tmp_path / "j.sqlite")
+    job, _ = submit(j, b"sketch bytes")
+    (j.payload_dir / "0123456789abcdef").write_bytes(b"a file whose job never committed")
+    j.close()
+    j = Journal(tmp_path / "j.sqlite")
+    assert [f.name for f in j.payload_dir.iterdir()] == [job.job_id], "orphans are dropped on open"
+    (j.payload_dir / job.job_id).write_bytes(b"sketch byt")  # truncated by a power cut
+    with pytest.raises(ValueError, match="damaged"):
+        j.payload(job.job_id)
+    with pytest.raises(KeyError, match="no sketch"):
+        j.payload("unknown")
+    j.close()
+
+
+def test_checkpoints_between_submits_keep_the_write_ahead_log_small(tmp_path: Path) -> None:
+    j = Journal(tmp_path / "j.sqlite")
+    for i in range(200):
+        job, _ = submit(j, bytes(400_000))  # a camera-sized sketch each
+        j.update(job.job_id, {"job_id": job.job_id, "state": "succeeded"})
+        if i % 20 == 0:
+            j.checkpoint()
+    wal = tmp_path / "j.sqlite-wal"
+    assert wal.stat().st_size < 4_000_000, f"the WAL grew to {wal.stat().st_size / 1e6:.1f} MB"
     j.close()
 
 

@@ -253,7 +253,7 @@ def test_daemon_sends_ready_once_serving_then_watchdog_pings(tmp_path: Path, soc
 
 
 @pytest.mark.parametrize("worker_alive", [True, False], ids=["threads-alive", "worker-died"])
-def test_serve_pings_only_while_the_daemons_threads_live(socket_dir: Path, monkeypatch: pytest.MonkeyPatch,
+def test_serve_pings_only_while_the_daemons_threads_live(socket_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                         worker_alive: bool) -> None:
     """A daemon whose job thread died must stop pinging, so systemd's watchdog restarts it."""
     import signal
@@ -265,8 +265,10 @@ def test_serve_pings_only_while_the_daemons_threads_live(socket_dir: Path, monke
     worker.start()
     if not worker_alive:
         worker.join()
-    daemon = Daemon.__new__(Daemon)  # serve() alone: no cell, no session
-    daemon._stop, daemon._threads = threading.Event(), [worker]
+    from rovid.journal import Journal
+
+    daemon = Daemon.__new__(Daemon)  # serve() alone: no cell, no session; a journal to checkpoint
+    daemon._stop, daemon._threads, daemon.journal = threading.Event(), [worker], Journal(tmp_path / "journal.sqlite")
     monkeypatch.setattr(daemon, "shutdown", lambda: None, raising=False)
     saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
     with NotifyListener(str(socket_dir / "notify")) as listener:
@@ -280,6 +282,7 @@ def test_serve_pings_only_while_the_daemons_threads_live(socket_dir: Path, monke
         finally:
             timer.cancel()
             stop_worker.set()
+            daemon.journal.close()
             for sig, handler in saved.items():
                 signal.signal(sig, handler)
         time.sleep(0.1)
