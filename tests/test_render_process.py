@@ -1,5 +1,6 @@
 """Sim frames rendered in a child process match in-process frames and leave the GIL free
-(in process, another Python thread runs at about 4 % of its pace during a frame)."""
+(in process, another Python thread runs at about a quarter of its pace during a frame, 4 % during
+pybullet's getCameraImage itself; with the child, 99 % measured here)."""
 
 from __future__ import annotations
 
