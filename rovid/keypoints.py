@@ -2,7 +2,8 @@
 
 Three inputs: (a) a camera frame with the sketch drawn onto it (PNG/JPEG, RGB or RGBA),
 (b) the sketch layer alone on a transparent background (RGBA), (c) vector strokes as JSON
-{"width", "height", "strokes": [{"color": [r, g, b], "width": px, "points": [[x, y, t], ...]}]}.
+{"width", "height", "strokes": [{"color": [r, g, b], "width": px, "points": [[x, y, t], ...]}]}
+on a canvas of at most MAX_CANVAS_PX a side and MAX_CANVAS_PIXELS in all.
 Each is reduced to one binary ink mask per palette colour (hue families for (a), the alpha
 channel for (b), the strokes rasterised exactly for (c)); every mask is then parsed the same
 way: skeleton -> graph of stroke pieces -> circles, heads, shafts, digits.
@@ -15,9 +16,10 @@ from __future__ import annotations
 import functools
 import json
 import math
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import cv2
 import numpy as np
@@ -113,62 +115,139 @@ WEAK_REACH_PX = 1
 CLOSE_PX = 3  # a frame's masks are closed with a square of this side (JPEG pinholes, stroke notches)
 
 
-@functools.lru_cache(maxsize=8)
-def _packed_luts(palette: Palette) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Three 256-entry tables that turn the H, S and V planes into bit codes in one pass each.
+def _runs(table: np.ndarray) -> tuple[tuple[int, int], ...]:
+    """The (first, last) levels of each run of set entries of a 256-entry 0/1 table."""
+    on = np.concatenate([[0], (np.asarray(table) > 0).astype(np.int8), [0]])
+    starts, ends = np.flatnonzero(np.diff(on) == 1), np.flatnonzero(np.diff(on) == -1) - 1
+    return tuple((int(a), int(b)) for a, b in zip(starts, ends))
 
-    hue: bit 2e = sure hue of entry e, bit 2e+1 = weak hue of entry e, top bit = a hue outside
-    every family (by UNKNOWN_HUE_MARGIN_DEG). sat and val: bit 0 = sure level, bit 1 = weak
-    level, bit 2 = vivid (unknown-ink) level, bit 3+e = under entry e's saturation cap (val:
-    always set), so sat & val holds each bit only when both planes pass.
-    """
-    n = len(palette.entries)
-    hue = np.zeros(256, np.uint32)
+
+@dataclass(frozen=True)
+class _Thresholds:
+    """The level ranges of masks_from_rgb as runs of 8-bit levels (see _runs): per palette
+    colour the sure and weak hues and saturations (under its cap), and for all colours the
+    sure and weak values and the hues, saturations and values of vivid unknown ink."""
+
+    sure_hue: tuple[tuple[tuple[int, int], ...], ...]
+    weak_hue: tuple[tuple[tuple[int, int], ...], ...]
+    sure_sat: tuple[tuple[tuple[int, int], ...], ...]
+    weak_sat: tuple[tuple[tuple[int, int], ...], ...]
+    sure_val: tuple[tuple[int, int], ...]
+    weak_val: tuple[tuple[int, int], ...]
+    other_hue: tuple[tuple[int, int], ...]
+    vivid_sat: tuple[tuple[int, int], ...]
+    vivid_val: tuple[tuple[int, int], ...]
+
+
+@functools.lru_cache(maxsize=8)
+def _thresholds(palette: Palette) -> _Thresholds:
     sure, weak, known = _hue_luts(palette), _hue_luts(palette, WEAK_HUE_DEG), _hue_luts(palette, UNKNOWN_HUE_MARGIN_DEG)
     outside = np.ones(256, bool)
-    for e, entry in enumerate(palette.entries):
-        hue |= sure[entry.name].astype(np.uint32) << (2 * e)
-        hue |= weak[entry.name].astype(np.uint32) << (2 * e + 1)
+    for entry in palette.entries:
         outside &= known[entry.name] == 0
-    hue |= outside.astype(np.uint32) << (2 * n)
-    sat = (_level_lut(palette.min_saturation) | _level_lut(WEAK_SATURATION) << 1
-           | _level_lut(UNKNOWN_SATURATION) << 2).astype(np.uint32)
-    val = (_level_lut(palette.min_value) | _level_lut(WEAK_VALUE) << 1
-           | _level_lut(UNKNOWN_VALUE) << 2).astype(np.uint32)
-    for e, entry in enumerate(palette.entries):
-        sat |= _level_lut(0.0, entry.max_saturation).astype(np.uint32) << (3 + e)
-        val |= np.uint32(1 << (3 + e))
-    dtype = np.uint8 if 2 * n + 1 <= 8 and 3 + n <= 8 else np.int32
-    return hue.astype(dtype), sat.astype(dtype), val.astype(dtype)
+    caps = [_level_lut(0.0, entry.max_saturation) for entry in palette.entries]
+    return _Thresholds(
+        tuple(_runs(sure[e.name]) for e in palette.entries), tuple(_runs(weak[e.name]) for e in palette.entries),
+        tuple(_runs(_level_lut(palette.min_saturation) & cap) for cap in caps),
+        tuple(_runs(_level_lut(WEAK_SATURATION) & cap) for cap in caps),
+        _runs(_level_lut(palette.min_value)), _runs(_level_lut(WEAK_VALUE)), _runs(outside),
+        _runs(_level_lut(UNKNOWN_SATURATION)), _runs(_level_lut(UNKNOWN_VALUE)))
 
 
-def masks_from_rgb(rgb: np.ndarray, palette: Palette) -> InkMasks:
+def _in_runs(plane: np.ndarray, runs: tuple[tuple[int, int], ...], dst: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """dst set to 0/255 where an 8-bit plane's level lies in any of the runs (tmp: scratch of
+    the same shape)."""
+    if not runs:
+        dst[...] = 0
+        return dst
+    cv2.inRange(plane, runs[0][0], runs[0][1], dst=dst)
+    for lo, hi in runs[1:]:
+        cv2.bitwise_or(dst, cv2.inRange(plane, lo, hi, dst=tmp), dst=dst)
+    return dst
+
+
+_WORKSPACE = threading.local()  # per thread: full-frame scratch planes, reused from call to call
+SCRATCH_MAX_PIXELS = 1280 * 720  # frames up to this size keep their scratch planes (about 15 MB at most)
+
+
+def _scratch(shape: tuple[int, ...], n: int) -> list[np.ndarray]:
+    """n uint8 arrays of this shape owned by the calling thread, contents undefined.
+
+    A fresh frame-sized array costs more to map in (page faults) than most of the passes
+    over it, so the per-frame temporaries of masks_from_rgb and extract are kept, for frames
+    of up to SCRATCH_MAX_PIXELS (larger ones get fresh arrays).
+    """
+    if shape[0] * shape[1] > SCRATCH_MAX_PIXELS:
+        return [np.empty(shape, np.uint8) for _ in range(n)]
+    pool = getattr(_WORKSPACE, "pool", None)
+    if pool is None or pool[0] != shape:
+        pool = (shape, [])
+        _WORKSPACE.pool = pool
+    arrays = pool[1]
+    while len(arrays) < n:
+        arrays.append(np.empty(shape, np.uint8))
+    return arrays[:n]
+
+
+def _scratch_hsv(shape: tuple[int, int, int]) -> np.ndarray:
+    if shape[0] * shape[1] > SCRATCH_MAX_PIXELS:
+        return np.empty(shape, np.uint8)
+    hsv = getattr(_WORKSPACE, "hsv", None)
+    if hsv is None or hsv.shape != shape:
+        hsv = np.empty(shape, np.uint8)
+        _WORKSPACE.hsv = hsv
+    return hsv
+
+
+def masks_from_rgb(rgb: np.ndarray, palette: Palette, scratch: bool = False) -> InkMasks:
     """Ink masks of a camera frame with a sketch on it, by hue family, saturation and value.
+
+    scratch: the masks are this thread's scratch planes (see _scratch), overwritten by its
+    next call (extract's own use); otherwise they are new arrays.
 
     Sure ink passes the palette's hue tolerance and saturation/value floors; around it, a
     rim of weaker evidence (JPEG's blurred chroma at the edges of thin strokes) is added by
     hysteresis, so a 2-px stroke stays one piece without letting large dull objects in.
-    Three lookup tables turn the HSV planes into bit codes (see _packed_luts); a few ms for
-    640x480 on one core.
+    Each test is a range of levels of one HSV plane (see _thresholds), a few SIMD passes
+    each; about 3 ms for 640x480 on one core.
     """
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
-    hue, sat, val = cv2.split(hsv)
-    hue_lut, sat_lut, val_lut = _packed_luts(palette)
-    hue_code = cv2.LUT(hue, hue_lut)
-    level = cv2.LUT(sat, sat_lut) & cv2.LUT(val, val_lut)
+    h, w = rgb.shape[:2]
+    n_colours = len(palette.entries)
+    work = _scratch((h, w), 16 + n_colours)
+    own = work[16:] if scratch else [np.empty((h, w), np.uint8) for _ in range(n_colours)]
+    hsv = _scratch_hsv((h, w, 3))
+    cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL, dst=hsv)
+    hue, sat, val = work[:3]
+    cv2.split(hsv, [hue, sat, val])
+    sure, weak, tmp, tmp2 = work[3:7]
+    free = work[7:16]
+    th = _thresholds(palette)
+    seen: dict[tuple[int, tuple[tuple[int, int], ...]], np.ndarray] = {}  # colours share level ranges
+
+    def level(plane: int, runs: tuple[tuple[int, int], ...]) -> np.ndarray:
+        if (plane, runs) not in seen:
+            seen[plane, runs] = _in_runs((hue, sat, val)[plane], runs, free.pop() if free else np.empty((h, w), np.uint8), tmp)
+        return seen[plane, runs]
+
     reach = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * WEAK_REACH_PX + 1, 2 * WEAK_REACH_PX + 1))
     kernel = np.ones((CLOSE_PX, CLOSE_PX), np.uint8)
     masks = {}
     for e, entry in enumerate(palette.entries):
-        cap = 1 << (3 + e)
-        ok = (level & cap) > 0
-        sure = (((hue_code >> (2 * e)) & 1) > 0) & ((level & 1) > 0) & ok
-        weak = (((hue_code >> (2 * e + 1)) & 1) > 0) & ((level & 2) > 0) & ok
-        sure = sure.view(np.uint8)
-        mask = sure | (weak.view(np.uint8) & cv2.dilate(sure, reach))
-        masks[entry.name] = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
-    vivid = ((hue_code >> (2 * len(palette.entries))) & 1).astype(np.uint8) & ((level >> 2) & 1).astype(np.uint8)
-    h, w = rgb.shape[:2]
+        cv2.bitwise_and(level(1, th.sure_sat[e]), level(2, th.sure_val), dst=sure)
+        cv2.bitwise_and(sure, _in_runs(hue, th.sure_hue[e], tmp2, tmp), dst=sure)
+        if not cv2.countNonZero(sure):
+            own[e][...] = 0
+            masks[entry.name] = own[e]
+            continue
+        cv2.bitwise_and(level(1, th.weak_sat[e]), level(2, th.weak_val), dst=weak)
+        cv2.bitwise_and(weak, _in_runs(hue, th.weak_hue[e], tmp2, tmp), dst=weak)
+        cv2.bitwise_and(weak, cv2.dilate(sure, reach, dst=tmp), dst=weak)
+        cv2.bitwise_or(weak, sure, dst=weak)
+        masks[entry.name] = cv2.bitwise_and(cv2.morphologyEx(weak, cv2.MORPH_CLOSE, kernel, dst=tmp), 1, dst=own[e])
+    vivid = cv2.bitwise_and(level(1, th.vivid_sat), level(2, th.vivid_val), dst=sure)
+    if cv2.countNonZero(vivid):
+        cv2.bitwise_and(vivid, _in_runs(hue, th.other_hue, tmp2, tmp), dst=vivid)
+    cv2.bitwise_and(vivid, 1, dst=vivid)
     return InkMasks(w, h, masks, _unknown_strokes_in_frame(rgb, vivid, palette), rgb=rgb)
 
 
@@ -257,6 +336,12 @@ def masks_from_strokes(doc: dict[str, Any], palette: Palette) -> InkMasks:
     return InkMasks(width, height, masks, tuple(warnings), strokes=by_name)
 
 
+# The largest vector-stroke canvas accepted: the strokes are rasterised at its size (4x
+# supersampled per stroke), so memory grows with its area; a tablet's screen is well within.
+MAX_CANVAS_PX = 8192  # a side
+MAX_CANVAS_PIXELS = 1 << 23  # width x height (a 3840 x 2160 screen fits; 4096 x 4096 does not)
+
+
 def _parse_stroke_doc(doc: dict[str, Any]) -> tuple[int, int, list[StrokePath]]:
     try:
         width, height = int(doc["width"]), int(doc["height"])
@@ -276,6 +361,10 @@ def _parse_stroke_doc(doc: dict[str, Any]) -> tuple[int, int, list[StrokePath]]:
                                '{"width", "height", "strokes": [{"color", "width", "points"}]}') from e
     if width <= 0 or height <= 0:
         raise ImageFormatError(f"vector-stroke JSON: width and height must be positive, got {width}x{height}")
+    if width > MAX_CANVAS_PX or height > MAX_CANVAS_PX or width * height > MAX_CANVAS_PIXELS:
+        raise ImageFormatError(f"vector-stroke JSON: a {width}x{height} px canvas is too large (at most {MAX_CANVAS_PX} px "
+                               f"a side and {MAX_CANVAS_PIXELS} px in all: strokes are rasterised at the canvas size; "
+                               "scale the drawing down)", Region(0, 0, width, height))
     for i, s in enumerate(strokes):
         _check_stroke_extent(i, s, width, height)
     return width, height, strokes
@@ -319,11 +408,13 @@ def _points_region(points: np.ndarray, width: float, w: int, h: int) -> Region:
                   min(w, int(math.ceil(points[:, 0].max() + pad))), min(h, int(math.ceil(points[:, 1].max() + pad))))
 
 
-def load_masks(source: str | Path | np.ndarray | dict[str, Any], palette: Palette = DEFAULT_PALETTE) -> InkMasks:
+def load_masks(source: str | Path | np.ndarray | dict[str, Any], palette: Palette = DEFAULT_PALETTE,
+               scratch: bool = False) -> InkMasks:
     """Ink masks of any input form: a file path (PNG, JPEG, JSON), an RGB/RGBA array, a stroke dict.
 
     Arrays are RGB(A) uint8. An RGBA image is a sketch layer when a tenth or more of it is
     transparent; otherwise its alpha is ignored and it is treated as a camera frame.
+    scratch: a frame's masks may be this thread's scratch planes (see masks_from_rgb).
     """
     if isinstance(source, dict):
         return masks_from_strokes(source, palette)
@@ -336,7 +427,7 @@ def load_masks(source: str | Path | np.ndarray | dict[str, Any], palette: Palett
         raise ImageFormatError(f"expected an (H, W, 3|4) uint8 RGB(A) image, got {img.shape} {img.dtype}")
     if img.shape[2] == 4 and np.mean(cv2.extractChannel(np.ascontiguousarray(img), 3) < 250) >= 0.1:
         return masks_from_layer(img, palette)
-    return masks_from_rgb(np.ascontiguousarray(img[..., :3]), palette)
+    return masks_from_rgb(np.ascontiguousarray(img[..., :3]), palette, scratch)
 
 
 def _read_file(path: Path) -> np.ndarray | dict[str, Any]:
@@ -441,8 +532,8 @@ def thin(mask: np.ndarray) -> np.ndarray:
             x0, y0, x1, y1 = box
             cx0, cy0, cx1, cy1 = max(0, x0 - 1), max(0, y0 - 1), min(w, x1 + 1), min(h, y1 + 1)
             window = m[cy0:cy1, cx0:cx1]  # the box and its neighbours, for the codes
-            code = cv2.filter2D(window, cv2.CV_16U, _CODE_KERNEL, borderType=cv2.BORDER_CONSTANT)
-            kill = (cv2.LUT(code.astype(np.uint8), lut) & window)[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+            code = cv2.filter2D(window, cv2.CV_8U, _CODE_KERNEL, borderType=cv2.BORDER_CONSTANT)  # codes <= 255: exact
+            kill = (cv2.LUT(code, lut) & window)[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
             if cv2.countNonZero(kill):
                 m[y0:y1, x0:x1] -= kill
                 bx, by, bw, bh = cv2.boundingRect(kill)
@@ -456,13 +547,22 @@ def thin(mask: np.ndarray) -> np.ndarray:
     flat = m.ravel()
     offs = _offsets(mask.shape[1])
     idx = np.flatnonzero(flat)
-    for i in idx[_REDUNDANT[_codes(flat, idx, offs)]]:
-        code = 0
-        for bit, off in enumerate(offs):
-            code |= int(flat[i + off]) << bit
-        if _REDUNDANT[code]:
+    cand = idx[_REDUNDANT[_codes(flat, idx, offs)]]
+    if len(cand) == 0:
+        return m
+    # deleting one pixel changes only its neighbours' codes: a candidate with no candidate
+    # next to it goes whatever the order; the others are decided one by one in raster order
+    is_cand = np.zeros(len(flat), bool)
+    is_cand[cand] = True
+    crowded = np.zeros(len(cand), bool)
+    for off in offs:
+        crowded |= is_cand[cand + off]
+    flat[cand[~crowded]] = 0
+    weights = 1 << np.arange(8)
+    for i in cand[crowded]:
+        if _REDUNDANT[int(flat[i + offs] @ weights)]:
             flat[i] = 0
-    return flat.reshape(mask.shape)
+    return m
 
 
 # ---------------------------------------------------------------- stroke graph
@@ -515,10 +615,9 @@ def _blob_regions(comp: np.ndarray, dt: np.ndarray, hw: float) -> list[np.ndarra
     core = (dt > rho).astype(np.uint8)
     if not core.any():
         return []
-    k = int(math.ceil(rho))
-    opened = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))) & comp
-    n, labels = cv2.connectedComponents(opened, connectivity=8)
-    return [labels == i for i in range(1, n) if np.count_nonzero(labels == i) >= 12]
+    opened = _dilate_near(core, int(math.ceil(rho))) & comp
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    return [labels == i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 12]
 
 
 def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
@@ -534,6 +633,17 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
 
 
 INK_OBJECT_RGB_DISTANCE = 55.0  # thin and thick parts further apart than this in RGB are ink and an object
+
+
+def _dilate_near(mask: np.ndarray, k: int) -> np.ndarray:
+    """mask dilated by a (2k+1)-px ellipse, computed only around its set pixels (a thick
+    part is usually a small piece of a large crop)."""
+    bx, by, bw, bh = cv2.boundingRect(mask)
+    h, w = mask.shape
+    x0, y0, x1, y1 = max(0, bx - k), max(0, by - k), min(w, bx + bw + k), min(h, by + bh + k)
+    out = np.zeros_like(mask)
+    out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1], cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    return out
 
 
 def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
@@ -553,26 +663,69 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     if cv2.countNonZero(core) < 12:
         return comp
     k = int(math.ceil(rho)) + 2
-    near_core = cv2.dilate(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    near_core = _dilate_near(core, k)
     thin = (comp > 0) & (near_core == 0) & (dt >= hw)  # stroke centres: the least blended ink
-    pix = rgb.astype(np.float32)
-    obj = np.median(pix[core > 0], axis=0)
-    ink = np.median(pix[thin], axis=0) if np.count_nonzero(thin) >= 12 else obj
+    obj = np.median(rgb[core > 0], axis=0).astype(np.float32)  # (medians of 8-bit levels are exact in float32)
+    ink = np.median(rgb[thin], axis=0).astype(np.float32) if np.count_nonzero(thin) >= 12 else obj
     n_core = cv2.countNonZero(core)
     if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE and n_core >= max(150, 0.1 * cv2.countNonZero(comp)):
         # a bulky core (an object, not a head) whose thin parts may be its own edges and
         # corners: take the ink's colour from the most vivid (highest-chroma) tenth of the
         # component's inner pixels instead
-        inner = pix[(comp > 0) & (dt >= 1.5)]
-        chroma = inner.max(axis=1) - inner.min(axis=1)
+        inner = rgb[(comp > 0) & (dt >= 1.5)]  # 8-bit levels (their medians are exact in float32)
+        hi = inner.max(axis=1)
+        chroma = hi - inner.min(axis=1)
         if len(chroma) >= 12:
             top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
-            ink = np.median(inner[chroma >= top], axis=0)
+            ink = np.median(inner[chroma >= top], axis=0).astype(np.float32)
+        bright = inner[hi >= INK_MIN_PEAK_VALUE * 255]
+        if (float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE and float(obj.max()) < INK_MIN_PEAK_VALUE * 255
+                and len(bright) >= 12):
+            # a dull object far bigger than the strokes on it (fewer than a tenth of its
+            # pixels): the ink is what is as bright as ink is (see _vivid)
+            ink = np.median(bright, axis=0).astype(np.float32)
     if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE or not _duller(obj, ink):
         return comp
-    closer = np.sum((pix - ink) ** 2, axis=2) < np.sum((pix - obj) ** 2, axis=2)
+    pix = [rgb[..., c].astype(np.float32) for c in range(3)]
+    closer = sum((p - i) ** 2 for p, i in zip(pix, ink)) < sum((p - o) ** 2 for p, o in zip(pix, obj))
     kept = (comp & closer).astype(np.uint8)
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
+
+
+SPECKLE_MIN_HW = 1.5  # pens at least this wide (half-width, px) have stroke centres of (near) pure ink
+
+
+def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, min_area: int) -> np.ndarray:
+    """The component without the speckle of a same-hue object that a stroke crosses (a new
+    array), or comp itself when there is none.
+
+    An object near the palette's saturation and value floors passes them only here and
+    there: its pixels cling to the stroke as ragged spurs that split the skeleton. They are
+    far (INK_OBJECT_RGB_DISTANCE) from the colour of the stroke centres (pure ink for pens
+    of SPECKLE_MIN_HW and up) and duller; such pixels go unless they touch ink-coloured ones
+    (the anti-aliased edge), and so do pieces smaller than min_area left over.
+    """
+    centres = (comp > 0) & (dt >= hw)
+    if np.count_nonzero(centres) < 12:
+        return comp
+    pix = rgb.astype(np.float32)
+    ink = np.median(pix[centres], axis=0)
+    hi, lo = pix.max(axis=2), pix.min(axis=2)
+    sat = (hi - lo) / np.maximum(hi, 1.0)
+    ink_hi, ink_lo = float(ink.max()), float(ink.min())
+    dull = (hi < ink_hi - 25.0) | (sat < (ink_hi - ink_lo) / max(ink_hi, 1.0) - 0.15)
+    far = np.sum((pix - ink) ** 2, axis=2) > INK_OBJECT_RGB_DISTANCE ** 2
+    odd = ((comp > 0) & far & dull).view(np.uint8)
+    if cv2.countNonZero(odd) < min_area:
+        return comp
+    keep = comp & (1 - odd)
+    keep |= comp & cv2.dilate(keep, np.ones((3, 3), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(keep, connectivity=8)
+    small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_area)
+    small = small[small > 0]
+    if len(small):
+        keep[np.isin(labels, small)] = 0
+    return keep
 
 
 NOTCH_CLOSE_MIN_HW = 3.0  # components drawn with at least this half-width are closed with a 5x5 square
@@ -602,14 +755,20 @@ def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
     return v_obj < v_ink - 25.0 or s_obj < s_ink - 0.15
 
 
-def build_graph(comp: np.ndarray, hw: float) -> Graph:
+def build_graph(comp: np.ndarray, hw: float, blobs: bool = True, dt: np.ndarray | None = None,
+                skel: np.ndarray | None = None) -> Graph:
     """The stroke graph of one ink component (0/1 crop with a zero border of >= 2 px).
 
-    hw is the strokes' half-width in pixels (see stroke_half_width).
+    hw is the strokes' half-width in pixels (see stroke_half_width); blobs False reads the
+    thick parts as strokes too (no blob nodes). dt (the component's L2 distance transform,
+    mask 5) and skel (its thin()) are computed when not given.
     """
-    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
-    skel = thin(comp)
-    blobs = _blob_regions(comp, dt, hw)
+    skel = thin(comp) if skel is None else skel.copy()
+    if blobs:
+        dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5) if dt is None else dt
+        blobs = _blob_regions(comp, dt, hw)
+    else:
+        blobs = []
     h, w = comp.shape
     node_of = np.full(h * w, -1, np.int32)
     nodes: list[Node] = []
@@ -668,10 +827,8 @@ def _trace_chains(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: 
         return edges
     chain_u8 = chain.astype(np.uint8)
     n_chain_nb = _POPCOUNT[_codes(chain_u8, cidx, offs)]
-    node_nb = np.zeros((len(cidx), 8), np.int64)  # the touching node pixel per direction, or -1
-    for k, off in enumerate(offs):
-        q = cidx + off
-        node_nb[:, k] = np.where(is_node[q], q, -1)
+    q = cidx[:, None] + offs[None, :]
+    node_nb = np.where(is_node[q], q, -1)  # the touching node pixel per direction, or -1
     touches = (node_nb >= 0).any(axis=1)
     is_end = np.zeros(len(flat), bool)
     is_end[cidx[touches | (n_chain_nb < 2)]] = True
@@ -708,7 +865,7 @@ def _trace_chains(flat: np.ndarray, idx: np.ndarray, node_of: np.ndarray, offs: 
         if len(np.unique(ordered)) != k or (k > 1 and (len(ends) != 2 or not is_end[ordered[-1]])):
             return None
         step = np.abs(np.diff(ordered))
-        if k > 1 and not np.all((step == 1) | (step == w) | (step == w - 1) | (step == w + 1)):
+        if k > 1 and not np.all((step == 1) | ((step >= w - 1) & (step <= w + 1))):
             return None
         na = node_nb[row_of[ordered[0]]]
         na = na[na >= 0]
@@ -775,13 +932,20 @@ def _walk(flat: np.ndarray, start: int, first: int, node_of: np.ndarray, visited
 
 
 def _xy(pix: np.ndarray, w: int) -> np.ndarray:
-    return np.stack([pix % w + 0.5, pix // w + 0.5], axis=1).astype(np.float64)
+    y, x = np.divmod(np.asarray(pix, np.int64), w)
+    out = np.empty((len(x), 2))
+    out[:, 0], out[:, 1] = x, y
+    out += 0.5
+    return out
+
+
+LINK_MAX_HALF_WIDTHS = 2.5  # two junctions joined by a link shorter than this many half-widths (+1 px) are one
 
 
 def prune(g: Graph) -> None:
     """Join junctions a few pixels apart, drop short spurs off junctions, then join edges
     through nodes left with two edges."""
-    _contract_short_links(g, max(3.0, 2.0 * g.half_width + 1.0))
+    _contract_short_links(g, max(3.0, LINK_MAX_HALF_WIDTHS * g.half_width + 1.0), max(3.0, 2.0 * g.half_width + 1.0))
     _merge_parallel_edges(g, max(14.0, 8.4 * g.half_width))
     spur = max(2.5, 1.6 * g.half_width)
     for _ in range(2):
@@ -796,12 +960,15 @@ def prune(g: Graph) -> None:
         _merge_pass_through(g)
 
 
-def _contract_short_links(g: Graph, limit: float) -> None:
-    """A thick stroke's three-way meeting often thins into two junctions joined by a stub."""
+def _contract_short_links(g: Graph, limit: float, blob_limit: float) -> None:
+    """A thick stroke's three-way meeting often thins into two junctions joined by a stub
+    (shorter than limit; a blob and what it touches: blob_limit, less far, as a short
+    arrow's head and tail dot are not far apart)."""
     while True:
         looped = {e.a for e in g.edges if e.a == e.b}
         link = next((i for i, e in enumerate(g.edges) if e.a != e.b and e.length < limit
                      and g.nodes[e.a].kind != "end" and g.nodes[e.b].kind != "end"
+                     and (e.length < blob_limit or g.nodes[e.a].kind == g.nodes[e.b].kind == "junction")
                      and not _blob_and_ring(g, e, looped)), None)
         if link is None:
             return
@@ -928,6 +1095,7 @@ class _Parts:
     circles: list[Circle] = field(default_factory=list)
     leftovers: list[np.ndarray] = field(default_factory=list)  # stroke points nobody claimed
     warnings: list[KeypointWarning] = field(default_factory=list)
+    half_width: float = 1.0  # of the component's strokes, px
 
 
 @dataclass
@@ -971,10 +1139,62 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # the rim or shadow of a dull object of the ink's hue
     if rgb is not None and others is not None and _is_fringe(comp, others, rgb):
         return parts  # another colour's ink blended with a background of this hue
+    parts = _parse_strokes(comp, dt, hw, offset, config)
+    parts.half_width = hw
+    if rgb is not None and hw >= SPECKLE_MIN_HW and _troubles(parts, config):
+        # a stroke across a dull object of its hue, whose speckle clings to it as spurs?
+        clean = drop_dull_speckle(comp, rgb, dt, hw, config.min_ink_area_px)
+        if clean is not comp:
+            alt = _parse_strokes(clean, cv2.distanceTransform(clean, cv2.DIST_L2, 5), hw, offset, config)
+            if _troubles(alt, config) < _troubles(parts, config):
+                parts = alt
+                parts.half_width = hw
+    return parts
+
+
+def _troubles(parts: _Parts, config: KeypointConfig) -> int:
+    """How many problems a component's parse has: warnings, and strokes long enough to be
+    a shaft that nothing claimed (headless arrows)."""
+    long = sum(1 for pts in parts.leftovers if float(np.hypot(*np.diff(pts, axis=0).T).sum()) >= 2 * config.digit_max_size_px)
+    return len(parts.warnings) + long
+
+
+def _parse_strokes(comp: np.ndarray, dt: np.ndarray, hw: float, offset: np.ndarray, config: KeypointConfig) -> _Parts:
+    """Arrows, circles and leftovers of a component that is all ink (half-width hw, dt its
+    distance transform)."""
+    parts = _Parts()
     if hw >= NOTCH_CLOSE_MIN_HW:  # a wide pen's notches where strokes meet (a V's barb and the shaft)
         comp = cv2.morphologyEx(comp, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
         dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
-    g = build_graph(comp, hw)
+    skel = thin(comp)
+    g = build_graph(comp, hw, dt=dt, skel=skel)
+    _parse_graph(g, comp, offset, config, parts)
+    if any(nd.kind == "blob" for nd in g.nodes) and (_troubles(parts, config) or _strength(parts) < WEAK_PARSE):
+        # little came of a thick part read as a filled head or dot: it may be a wide pen's
+        # small V closed up into a blob, whose skeleton still shows apex, barb and shaft, or
+        # a stretch of stroke widened by its blend with the background (a circle's arc)
+        plain = _Parts()
+        _parse_graph(build_graph(comp, hw, blobs=False, skel=skel), comp, offset, config, plain)
+        # taken when it has fewer problems, or as many and finds something where nothing was
+        # found, or circles (whose fit is strong evidence) that the blobs hid; a weak head is
+        # not swapped for another weak head (a thin pen's tail dot reads as a small one)
+        t_plain, t_blob = _troubles(plain, config), _troubles(parts, config)
+        if t_plain < t_blob or (t_plain == t_blob and ((_strength(plain) > 0 and _strength(parts) == 0)
+                                                       or len(plain.circles) > len(parts.circles))):
+            parts = plain
+    return parts
+
+
+WEAK_PARSE = 0.45  # a component whose best symbol is less sure than this is parsed a second way
+
+
+def _strength(parts: _Parts) -> float:
+    """The confidence of the surest symbol a component's parse found (0 for none)."""
+    return max([a.confidence for a, _ in parts.arrows] + [c.confidence for c in parts.circles], default=0.0)
+
+
+def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: KeypointConfig, parts: _Parts) -> None:
+    """Arrows, circles, leftovers and warnings of one component's stroke graph, into parts."""
     prune(g)
     _drop_apex_stubs(g)
     loops = _find_loops(g, config)
@@ -996,7 +1216,6 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
     for i, e in enumerate(g.edges):
         if i not in used and e.length > 0:
             parts.leftovers.append(e.pts + offset)
-    return parts
 
 
 def _circle_confidence(fit: EllipseFit) -> float:
@@ -1075,6 +1294,8 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc))
             if head is None:
                 head = _small_filled_head(g, comp, n, inc)
+            if head is None and len(inc) == 3:
+                head = _stub_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
         elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind != "blob"):
@@ -1083,7 +1304,7 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 2 and node.kind == "blob":
-            head = _barbed_blob_head(g, n, inc)
+            head = _barbed_blob_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
     return heads
@@ -1104,18 +1325,22 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
         return None
     pts = g.edges[shaft].from_node(n)
     forward = -_direction_at(pts, 2 * hw, max(6.0, 3 * hw))
-    painted = np.zeros_like(comp)
+    # the ink within 1.2 head lengths of the node (only that disc's box is looked at)
+    cx, cy = np.round(g.nodes[n].xy - 0.5).astype(int)
+    r = int(math.ceil(1.2 * size))
+    x0, y0 = max(0, int(cx) - r - 1), max(0, int(cy) - r - 1)
+    sub = comp[y0:int(cy) + r + 2, x0:int(cx) + r + 2]
+    painted = np.zeros_like(sub)
     far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 0.55 * size]  # the shaft beyond the triangle's base
     if len(far) > 1:
-        cv2.polylines(painted, [np.round(far - 0.5).astype(np.int32)], False, 1, max(1, int(round(2 * hw + 3))))
-    near = np.zeros_like(comp)
-    cx, cy = np.round(g.nodes[n].xy - 0.5).astype(int)
-    cv2.circle(near, (int(cx), int(cy)), int(math.ceil(1.2 * size)), 1, -1)
-    piece = (comp & near & (1 - painted)).astype(np.uint8)
+        cv2.polylines(painted, [np.round(far - 0.5 - (x0, y0)).astype(np.int32)], False, 1, max(1, int(round(2 * hw + 3))))
+    near = np.zeros_like(sub)
+    cv2.circle(near, (int(cx) - x0, int(cy) - y0), r, 1, -1)
+    piece = (sub & near & (1 - painted)).astype(np.uint8)
     ys, xs = np.nonzero(piece)
     if len(xs) < 12:
         return None
-    shape = np.stack([xs + 0.5, ys + 0.5], axis=1).astype(np.float32)
+    shape = np.stack([xs + 0.5 + x0, ys + 0.5 + y0], axis=1).astype(np.float32)
     hull = cv2.convexHull(shape)
     solidity = len(shape) / max(cv2.contourArea(hull), 1.0)
     rel = shape - g.nodes[n].xy
@@ -1143,6 +1368,33 @@ def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) ->
     is only roughly the head's, so neither test alone is safe)."""
     rel = verts - attach
     return verts[int(np.argmax(np.linalg.norm(rel, axis=1) + rel @ forward))]
+
+
+STUB_MAX_BEND_DEG = 50.0  # an apex stub continues the shaft forward within this angle
+STUB_BARB_DEG = (20.0, 100.0)  # ... with a barb leaving the junction this far from the shaft
+
+
+def _stub_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
+    """A small V drawn with a wide pen whose one barb runs back along the shaft: its skeleton
+    forks a little behind the apex into the shaft, the other barb and a short free stub on
+    to the apex. The stub goes on roughly along the shaft (STUB_MAX_BEND_DEG) and the barb
+    leaves to one side (STUB_BARB_DEG), a head's length at most; the tip is the ink ahead of
+    the stub's end, less the pen's half-width."""
+    hw = g.half_width
+    size = max(14.0, 8.4 * hw)
+    stub, barb, shaft = sorted(inc, key=lambda i: g.edges[i].length)
+    if (g.edges[stub].length > 3.0 * hw + 4.0 or g.nodes[g.other(stub, n)].kind != "end"
+            or g.nodes[g.other(barb, n)].kind != "end" or g.edges[barb].length > BARB_MAX_HEADS * size):
+        return None
+    reach = hw, max(6.0, 3 * hw)
+    d_stub, d_barb, d_shaft = (_direction_at(g.edges[i].from_node(n), *reach) for i in (stub, barb, shaft))
+    barb_deg = math.degrees(math.acos(float(np.clip(np.dot(d_barb, d_shaft), -1, 1))))
+    if float(np.dot(d_stub, -d_shaft)) < math.cos(math.radians(STUB_MAX_BEND_DEG)) or not STUB_BARB_DEG[0] <= barb_deg <= STUB_BARB_DEG[1]:
+        return None
+    end = g.nodes[g.other(stub, n)].xy
+    forward = _unit(end - g.nodes[n].xy)
+    ahead = march_to_edge(comp, end, forward, 3 * hw + 4)
+    return _Head(n, shaft, end + forward * max(0.0, ahead - hw), 0.5)
 
 
 def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
@@ -1242,10 +1494,11 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     return out
 
 
+BARB_FOLDED_MIN_DEG = 50.0  # a lone barb this far from the shaft's way back pairs with a barb along the shaft
 BARB_MAX_HEADS = 1.6  # a barb is at most this many typical head lengths (max(14, 8.4 half-widths) px)
 
 
-def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
+def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
     """A V whose apex thickened into a blob: one shaft, the rest short free barbs.
 
     The tip is the ink farthest along the shaft's direction of travel, less the half-width.
@@ -1254,6 +1507,13 @@ def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
     if len(onward) > 1:
         return None
     shaft = onward[0] if onward else max(inc, key=lambda i: g.edges[i].length)
+    if not onward and len(inc) == 2:
+        # a barb drawn back along the shaft thickens the stroke there: the blob lies along
+        # the shaft, whichever of the two strokes is longer (the blob may take most of it)
+        along = _elongation(_blob_shape(g, comp, n))
+        if along is not None:
+            reach = 2 * g.half_width, max(6.0, 3 * g.half_width)
+            shaft = max(inc, key=lambda i: abs(float(np.dot(_direction_at(g.edges[i].from_node(n), *reach), along))))
     barbs = [i for i in inc if i != shaft]
     # barbs are shorter than the shaft (when the shaft runs on into a ring or further strokes
     # its own edge may be short) and never longer than a head's barbs: a longer one is the
@@ -1263,36 +1523,91 @@ def _barbed_blob_head(g: Graph, n: int, inc: list[int]) -> _Head | None:
         longest = min(longest, 0.8 * g.edges[shaft].length)
     if any(g.edges[i].length > longest for i in barbs):
         return None
-    forward = -_direction_at(g.edges[shaft].from_node(n), 2 * g.half_width, max(6.0, 3 * g.half_width))
+    reach = 2 * g.half_width, max(6.0, 3 * g.half_width)
+    forward = -_direction_at(g.edges[shaft].from_node(n), *reach)
     ink = np.concatenate([g.nodes[n].blob] + [g.edges[i].pts for i in barbs])
     rel = ink - g.nodes[n].xy
     if np.all(rel @ forward < -g.half_width):  # nothing ahead of the blob: barbs point forward
         return None
-    far = ink[int(np.argmax(rel @ forward))]
+    # the V's axis: the barbs sweep back from the tip on either side (a curved shaft's own
+    # direction near the head is only roughly the axis); a lone barb at a V's full spread
+    # from the shaft (BARB_FOLDED_MIN_DEG) has its partner drawn back along the shaft, merged
+    # with it, so the shaft is the other side; at half a spread its partner is lost in the blob
+    dirs = [_direction_at(g.edges[i].from_node(n), *reach) for i in barbs]
+    if len(dirs) == 1 and float(np.dot(dirs[0], -forward)) > math.cos(math.radians(BARB_FOLDED_MIN_DEG)):
+        dirs = []
+    back = -forward + sum(dirs, np.zeros(2))
+    if dirs and float(np.linalg.norm(back)) > 0.5:
+        forward = -_unit(back)
+    ink = np.concatenate([_blob_shape(g, comp, n)] + [g.edges[i].pts for i in barbs])
+    far = ink[int(np.argmax((ink - g.nodes[n].xy) @ forward))]
     return _Head(n, shaft, far - forward * g.half_width, 0.6)
+
+
+BLOB_MIN_ELONGATION = 1.5  # a blob this many times longer than wide has a direction
+
+
+def _elongation(shape: np.ndarray) -> np.ndarray | None:
+    """The unit direction of a shape's long axis (pixel centres), or None when it is not
+    BLOB_MIN_ELONGATION times longer than wide."""
+    if len(shape) < 5:
+        return None
+    evals, evecs = np.linalg.eigh(np.cov((shape - shape.mean(axis=0)).T))
+    if evals[0] <= 0 or math.sqrt(evals[1] / evals[0]) < BLOB_MIN_ELONGATION:
+        return None
+    return evecs[:, 1]
 
 
 def _blob_shape(g: Graph, comp: np.ndarray, n: int) -> np.ndarray:
     """(N, 2) pixel centres of the whole thick part at blob node n, corners included.
 
     The blob found by opening loses its corners; the full shape is the ink left after the
-    remaining (shaft) edges are painted out at stroke width, around the blob.
+    remaining (shaft) edges are painted out at stroke width, around the blob. It is looked
+    for in a window of a head's size around the blob first, and in the whole crop when
+    what the blob is part of there reaches the window's edge.
     """
-    shafts = np.zeros_like(comp)
+    blob = g.nodes[n].blob
+    h, w = comp.shape
+    m = int(math.ceil(max(14.0, 8.4 * g.half_width))) + 4
+    lo, hi = blob.min(axis=0).astype(int), blob.max(axis=0).astype(int)
+    window = (max(0, int(lo[0]) - m), max(0, int(lo[1]) - m), min(w, int(hi[0]) + 1 + m), min(h, int(hi[1]) + 1 + m))
+    shape = _blob_shape_in(g, comp, blob, window)
+    if shape is None:
+        shape = _blob_shape_in(g, comp, blob, (0, 0, w, h))
+    return shape
+
+
+def _blob_shape_in(g: Graph, comp: np.ndarray, blob: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray | None:
+    """_blob_shape within window (x0, y0, x1, y1 of comp); None when a piece the blob's
+    pixels lie in touches the window's edge inside the crop (it may go on outside)."""
+    x0, y0, x1, y1 = window
+    sub = comp[y0:y1, x0:x1]
+    shafts = np.zeros_like(sub)
     thick = max(1, int(round(2 * g.half_width + 3)))
     for e in g.edges:
         if g.nodes[e.a].kind == "end" and g.nodes[e.b].kind == "end":
             continue
-        cv2.polylines(shafts, [np.round(e.pts - 0.5).astype(np.int32)], False, 1, thick)
-    rest = (comp & (1 - shafts)).astype(np.uint8)
-    k, labels = cv2.connectedComponents(rest, connectivity=8)
-    blob = g.nodes[n].blob
-    ids = labels[(blob[:, 1] - 0.5).astype(int), (blob[:, 0] - 0.5).astype(int)]
+        cv2.polylines(shafts, [np.round(e.pts - 0.5 - (x0, y0)).astype(np.int32)], False, 1, thick)
+    rest = (sub & (1 - shafts)).astype(np.uint8)
+    _, labels = cv2.connectedComponents(rest, connectivity=8)
+    ids = labels[(blob[:, 1] - 0.5).astype(int) - y0, (blob[:, 0] - 0.5).astype(int) - x0]
     ids = ids[ids > 0]
     if len(ids) == 0:
         return blob
+    h, w = comp.shape
+    edge = set()
+    if x0 > 0:
+        edge.update(labels[:, 0].tolist())
+    if y0 > 0:
+        edge.update(labels[0, :].tolist())
+    if x1 < w:
+        edge.update(labels[:, -1].tolist())
+    if y1 < h:
+        edge.update(labels[-1, :].tolist())
+    if edge.intersection(ids.tolist()):
+        return None
     ys, xs = np.nonzero(labels == np.bincount(ids).argmax())
-    return np.stack([xs + 0.5, ys + 0.5], axis=1)
+    return np.stack([xs + 0.5 + x0, ys + 0.5 + y0], axis=1)
 
 
 def _roundness(blob: np.ndarray) -> float:
@@ -1327,6 +1642,7 @@ def _is_round(blob: np.ndarray) -> bool:
     return _roundness(blob) > 0.68
 
 
+HEAD_MIN_TRIANGLE_FILL = 0.6  # a convex thick end filling this little of its enclosing triangle scores lowest
 HEAD_MIN_ASPECT = 0.5  # a filled head's width across the shaft, at least this fraction of its length
 THICK_STROKE_SCORE = 0.4  # the score factor of a filled "head" narrower than that
 
@@ -1347,15 +1663,18 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     shaft = g.edges[edge].from_node(n)
     attach = shaft[0]
     if solidity >= 0.85:
-        _, tri = cv2.minEnclosingTriangle(hull)
+        tri_area, tri = cv2.minEnclosingTriangle(hull)
         verts = tri.reshape(-1, 2).astype(np.float64)
+        # a filled head fills its enclosing triangle (0.8 and up); a dot, even one run into
+        # a thick stretch of shaft that makes it long rather than round, does not (a disc: 0.6)
+        triangular = float(np.clip((len(shape) / max(float(tri_area), 1.0) - HEAD_MIN_TRIANGLE_FILL) / 0.2, 0.2, 1.0))
         forward = -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width))
         tip = _triangle_tip(verts, attach, forward)
         # a filled head is about as wide across the shaft as it is long; a stretch of stroke
         # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
         along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))
         narrow = THICK_STROKE_SCORE if across < HEAD_MIN_ASPECT * along else 1.0
-        return _Head(n, edge, tip, solidity * pointed * narrow, _roundness(shape))
+        return _Head(n, edge, tip, solidity * pointed * narrow * triangular, _roundness(shape))
     forward = _unit(shape.mean(axis=0) - attach)
     far = shape[int(np.argmax(shape @ forward))]
     return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed, _roundness(shape))
@@ -1462,7 +1781,8 @@ def _tail_point(g: Graph, comp: np.ndarray, n: int, pts: np.ndarray, loop: _Loop
 def _resample_waypoints(path: np.ndarray, spacing: float) -> tuple[Point, ...]:
     if len(path) >= 7:
         kernel = np.ones(5) / 5
-        smooth = np.stack([np.convolve(np.pad(path[:, k], 2, mode="edge"), kernel, "valid") for k in (0, 1)], 1)
+        padded = np.concatenate([path[:1], path[:1], path, path[-1:], path[-1:]])  # the ends repeated
+        smooth = np.stack([np.convolve(padded[:, k], kernel, "valid") for k in (0, 1)], 1)
         smooth[0], smooth[-1] = path[0], path[-1]
         path = smooth
     pts = resample_polyline(path, spacing)
@@ -1486,14 +1806,15 @@ def _overlap_warning(g: Graph, n: int, offset: np.ndarray, comp: np.ndarray) -> 
 # ---------------------------------------------------------------- steps
 
 
-def ink_components(mask: np.ndarray, min_area: int, border: int = 3):
+def ink_components(mask: np.ndarray, min_area: int, border: int = 3, found: tuple | None = None):
     """Each 8-connected component of a 0/1 mask with at least min_area pixels, as
     (x, y, w, h, crop): its bounding box and a 0/1 crop of it alone with a zero border.
 
     Outer contours find the components (much faster than labelling the whole image); each is
-    then labelled inside its own box only.
+    then labelled inside its own box only. found: the mask's contours and hierarchy when
+    already known (cv2.findContours with RETR_CCOMP, CHAIN_APPROX_SIMPLE).
     """
-    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE) if found is None else found
     if hierarchy is None:
         return
     outer = [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0]  # not holes
@@ -1556,7 +1877,7 @@ class _StrokeEnd:
     comp: int
 
 
-def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) -> np.ndarray:
+def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, found: list | None = None) -> np.ndarray:
     """The mask with the gaps of broken thin strokes drawn in (a new array), or mask itself
     when there are none.
 
@@ -1566,8 +1887,16 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
     high that is not the fringe of another colour (others: the other colours' masks): the
     blend at the edges of a blue stroke over red reads pink, in pieces that must stay apart.
     """
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    contours = [c for c in contours if _thin_enough(c)]
+    all_contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if found is not None:
+        found.append((all_contours, hierarchy))
+    if hierarchy is None:
+        return mask
+    holes: dict[int, list[np.ndarray]] = {}
+    for c, (_, _, _, parent) in zip(all_contours, hierarchy[0]):
+        if parent >= 0:
+            holes.setdefault(int(parent), []).append(c)
+    contours = [c for k, c in enumerate(all_contours) if hierarchy[0][k][3] < 0 and _thin_enough(c, holes.get(k, ()))]
     boxes = np.array([cv2.boundingRect(c) for c in contours]).reshape(-1, 4)
     if len(boxes) < 2:
         return mask
@@ -1606,14 +1935,17 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float) ->
     return out
 
 
-def _thin_enough(contour: np.ndarray) -> bool:
-    """A cheap screen before _stroke_ends: whether an outer contour can be a thin stroke's
-    piece: BRIDGE_MIN_SKELETON_PX or more long, and its mean width (twice its area over its
+def _thin_enough(contour: np.ndarray, holes: Sequence[np.ndarray] = ()) -> bool:
+    """A cheap screen before _stroke_ends: whether an outer contour (with the contours of
+    the holes it encloses: a ring's inside is no ink) can be a thin stroke's piece:
+    BRIDGE_MIN_SKELETON_PX or more long, and its mean width (twice its ink area over its
     perimeter, px) at most twice a thin pen's."""
     _, _, w, h = cv2.boundingRect(contour)
     if max(w, h) < BRIDGE_MIN_SKELETON_PX:
         return False
-    mean_width = 2.0 * cv2.contourArea(contour) / max(cv2.arcLength(contour, True), 1.0)
+    area = cv2.contourArea(contour) - sum(cv2.contourArea(c) for c in holes)
+    perimeter = cv2.arcLength(contour, True) + sum(cv2.arcLength(c, True) for c in holes)
+    mean_width = 2.0 * area / max(perimeter, 1.0)
     return mean_width <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1)
 
 
@@ -1675,9 +2007,12 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
+    found: list = []  # the mask's contours, for ink_components when bridging leaves it as it is
     if rgb is not None:
-        mask = bridge_gaps(mask, others, config.digit_max_size_px)
-    for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px):
+        bridged = bridge_gaps(mask, others, config.digit_max_size_px, found)
+        if bridged is not mask:
+            mask, found = bridged, []
+    for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px, found=found[0] if found else None):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:
             small.append((region, comp))
@@ -1685,6 +2020,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         crop = None if rgb is None else cv2.copyMakeBorder(rgb[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
         near = None if others is None else cv2.copyMakeBorder(others[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
         parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near)
+        if rgb is not None and parts.leftovers:
+            _close_broken_circles(parts, rgb, mask, config)
         arrows += parts.arrows
         circles += parts.circles
         warnings += parts.warnings
@@ -1694,6 +2031,78 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]
     return symbols, warnings
+
+
+# A thin circle drawn across a background whose blend with the ink leaves the ink's hue
+# family (green over orange reads yellow) keeps only an arc in the mask. An arc that sweeps
+# BROKEN_CIRCLE_MIN_DEG or more is still a circle when the frame shows the ink along most
+# (BROKEN_CIRCLE_MIN_INK) of the rest of its fitted ellipse: there the pixels on the curve are
+# clearly nearer the ink's colour (by BROKEN_CIRCLE_MARGIN in RGB) than those just inside and
+# outside it.
+BROKEN_CIRCLE_MIN_DEG = 200.0
+BROKEN_CIRCLE_MIN_INK = 0.8
+BROKEN_CIRCLE_MARGIN = 40.0
+
+
+def _close_broken_circles(parts: _Parts, rgb: np.ndarray, mask: np.ndarray, config: KeypointConfig) -> None:
+    """Leftover strokes of a component (image pixels) that are arcs of a circle broken by
+    blending (see BROKEN_CIRCLE_MIN_DEG) become circles of parts."""
+    keep = []
+    for pts in parts.leftovers:
+        circle = _broken_circle(pts, rgb, mask, parts.half_width, config)
+        if circle is None:
+            keep.append(pts)
+        else:
+            parts.circles.append(circle)
+    parts.leftovers = keep
+
+
+def _broken_circle(pts: np.ndarray, rgb: np.ndarray, mask: np.ndarray, hw: float, config: KeypointConfig) -> Circle | None:
+    """The circle a leftover stroke (image pixels, half-width hw) is an arc of, when the frame
+    (rgb, this colour's mask) shows the ink along the rest of its fitted ellipse; else None."""
+    if len(pts) < 8 or not _could_be_arc(pts):
+        return None
+    fit = fit_ellipse(pts)
+    if (fit is None or fit.residual > 0.13 or fit.radius < max(13.0, 4.6 * hw)
+            or not BROKEN_CIRCLE_MIN_DEG <= fit.coverage_deg < config.min_circle_coverage_deg):
+        return None
+    (cx, cy), (d1, d2), ang = cv2.fitEllipse(pts.astype(np.float32))
+    t = math.radians(ang)
+    n = max(24, int(math.pi * (d1 + d2) / 2 / 2.0))  # a sample every ~2 px of rim
+    th = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    u, v = d1 / 2 * np.cos(th), d2 / 2 * np.sin(th)
+    rim = np.stack([cx + u * math.cos(t) - v * math.sin(t), cy + u * math.sin(t) + v * math.cos(t)], axis=1)
+    normal = np.stack([np.cos(th) / d1 * math.cos(t) - np.sin(th) / d2 * math.sin(t),
+                       np.cos(th) / d1 * math.sin(t) + np.sin(th) / d2 * math.cos(t)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+    d = np.min(np.linalg.norm(rim[:, None, :] - pts[None, ::2, :], axis=2), axis=1)
+    gap = d > hw + 2.0  # rim samples away from the drawn arc
+    if not gap.any():
+        return None
+    h, w = mask.shape
+
+    def at(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # the frame's colours and the mask at points
+        xi = np.clip(p[:, 0].astype(int), 0, w - 1)
+        yi = np.clip(p[:, 1].astype(int), 0, h - 1)
+        return rgb[yi, xi].astype(np.float32), mask[yi, xi]
+
+    on_arc = rim[~gap]
+    ink = np.median(at(on_arc)[0], axis=0)
+    g_rim, g_n = rim[gap], normal[gap]
+    on = np.min([np.linalg.norm(at(g_rim + g_n * k)[0] - ink, axis=1) for k in (-2, -1, 0, 1, 2)], axis=0)
+    off = np.min([np.linalg.norm(at(g_rim + g_n * k * (hw + 5.0))[0] - ink, axis=1) for k in (-1, 1)], axis=0)
+    inked = (at(g_rim)[1] > 0) | (on + BROKEN_CIRCLE_MARGIN < off)
+    if np.mean(inked) < BROKEN_CIRCLE_MIN_INK:
+        return None
+    return Circle((float(fit.center[0]), float(fit.center[1])), fit.radius,
+                  confidence=float(np.clip(1.0 - fit.residual / 0.25, 0.0, 1.0) * fit.coverage_deg / 360.0))
+
+
+def _could_be_arc(pts: np.ndarray) -> bool:
+    """Cheap test before an ellipse fit: a stroke sweeping BROKEN_CIRCLE_MIN_DEG or more
+    around a centre is long for the distance between its ends."""
+    arc = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    return arc >= 1.2 * float(np.hypot(*(pts[0] - pts[-1])))
 
 
 def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
@@ -1944,7 +2353,7 @@ def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointCo
     Raises NoSymbolsError when nothing is found, or the specific error of the first problem
     when problems are all there is; with config.strict, any problem raises.
     """
-    ink = load_masks(source, config.palette)
+    ink = load_masks(source, config.palette, scratch=True)  # a frame's masks: scratch planes, used up here
     steps = []
     warnings = list(ink.warnings)
     for entry in sorted(config.palette.entries, key=lambda e: e.step):
@@ -1952,7 +2361,11 @@ def extract(source: str | Path | np.ndarray | dict[str, Any], config: KeypointCo
         others = None
         if ink.rgb is not None:
             rest = [m for name, m in ink.masks.items() if name != entry.name]
-            others = functools.reduce(cv2.bitwise_or, rest) if rest else None
+            if rest:
+                others = _scratch(rest[0].shape, 1)[0]  # the masks' own scratch planes are free again
+                cv2.bitwise_or(rest[0], rest[-1], dst=others)
+                for m in rest[1:-1]:
+                    cv2.bitwise_or(others, m, dst=others)
         symbols, warns = direct if direct is not None else _parse_colour(ink.masks[entry.name], entry, config, ink.rgb, others)
         warnings += warns
         if symbols:

@@ -1,6 +1,8 @@
 """Keypoint fixes for known failure cases: digits only when pen-drawn, short thick arrows with a
 tail ring, a V whose barb runs back along the shaft, exact sketch layers at any opacity, the
-benchmark's input forms, thin strokes broken by JPEG blending, and thick spots mid-shaft."""
+benchmark's input forms, thin strokes broken by JPEG blending, and thick spots mid-shaft;
+V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging, tail dots
+run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases."""
 
 from __future__ import annotations
 
@@ -9,8 +11,8 @@ import numpy as np
 import pytest
 
 import rovid.keypoints as kp
-from rovid.instruction import Arrow, Circle
-from rovid.keypoints_bench import FORMS, _items, _match, make_case, run_bench
+from rovid.instruction import Arrow, Circle, ImageFormatError, KeypointError
+from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, draw_sketch
 
 GREEN_BOX = (51, 179, 64)  # a SIMPLER-style green box, inside the green ink's hue family
@@ -218,3 +220,168 @@ def test_thin_arrow_across_a_red_object_keeps_its_direction() -> None:
     truth = [t for t in _items(sk.truth) if t.step in (1, 2)]
     pred = [p for p in _items(ins) if p.step in (1, 2)]
     assert len(_match(truth, pred)) == len(truth) == len(pred) == 3
+
+
+
+# Procedural-clutter cases (seed, style, index; drawn as the bench draws them, see
+# FIXED_CASES) that failed before: a wide pen's short V closed up into one blob with no shaft
+# edge left, or read as a weak head while its skeleton still shows apex, barb and shaft
+# (parsed again without blobs); a Geometric arrow across a dull green disc whose speckle clings
+# to the shaft as spurs (dropped by colour) and a V closed into a blob there.
+BLOB_AND_SPECKLE_CASES = [(101, "loose", 2), (101, "loose", 33), (100, "geometric", 14), (101, "geometric", 5),
+                          (102, "loose", 5)]
+
+
+@pytest.mark.parametrize("seed,style,index", BLOB_AND_SPECKLE_CASES)
+def test_closed_v_blobs_and_speckled_objects_now_match_every_symbol(seed: int, style: str, index: int) -> None:
+    test_former_benchmark_failures_now_match_every_symbol(seed, style, index)
+
+
+# Clutter cases whose V head closed into a blob with one barb showing, on a curved shaft: the
+# tip used to be taken along the shaft's direction (onto the barb's end, 10-19 px off); the
+# V's axis is now from its barbs and the shaft together.
+BARBED_BLOB_CASES = [(100, "loose", 11), (101, "loose", 28), (101, "loose", 39)]
+
+
+@pytest.mark.parametrize("seed,style,index", BARBED_BLOB_CASES)
+def test_barbed_blob_head_tip_is_on_the_vs_axis(seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), [ProceduralClutter(), ProceduralClutter()], seed)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        for key, v in truth[i].points.items():
+            assert np.hypot(*(pred[j].points[key] - v)) < 6.0, key
+
+
+def test_a_tail_dot_run_into_a_thick_stretch_of_shaft_is_no_filled_head() -> None:
+    """A dot with the shaft's slow, thick start run into it is long rather than round, but
+    fills its enclosing triangle no better than a disc: it scores far below a filled head
+    (and below a closed-up V's 0.5, so the real head at the other end wins)."""
+    def comp(dot: bool) -> np.ndarray:
+        m = np.zeros((100, 200), np.uint8)
+        if dot:
+            cv2.circle(m, (30, 50), 8, 1, -1)
+            cv2.line(m, (30, 50), (56, 52), 1, 10)
+        else:
+            cv2.fillPoly(m, [np.array([[12, 50], [42, 36], [42, 64]])], 1)
+        cv2.line(m, (40, 52), (170, 56), 1, 4)
+        return m
+
+    scores = {}
+    for dot in (True, False):
+        m = comp(dot)
+        g = kp.build_graph(m, kp.stroke_half_width(m, cv2.distanceTransform(m, cv2.DIST_L2, 5)))
+        kp.prune(g)
+        (head,) = kp._find_heads(g, m, set(), set())
+        scores[dot] = head.score
+    assert scores[True] < 0.25 < 0.9 <= scores[False]
+
+
+def test_bridging_reaches_a_ring_with_a_thin_stroke() -> None:
+    """A ring's outer contour encloses its hole: its ink, not that area, measures its width,
+    so a circle drawn with a 2-px pen takes part in bridging (its shaft broken off by blending)."""
+    m = np.zeros((160, 200), np.uint8)
+    cv2.circle(m, (60, 100), 30, 1, 2)
+    cv2.line(m, (81, 79), (85, 75), 1, 2)  # the shaft leaving the rim ...
+    cv2.line(m, (93, 67), (150, 10), 1, 2)  # ... and the rest of it, past a gap
+    bridged = kp.bridge_gaps(m, None, 34.0)
+    assert cv2.connectedComponents(bridged)[0] - 1 == 1
+
+
+def _orange_under_circle() -> np.ndarray:
+    bg = np.full((480, 640, 3), 150, np.uint8)
+    cv2.circle(bg, (300, 330), 90, (235, 125, 65), -1)  # an orange object under the circle's lower part
+    return bg
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_thin_circle_broken_by_its_blend_with_orange_is_a_circle(seed: int) -> None:
+    """A 2.4-px green circle whose arc over orange reads yellow (out of the green family): the
+    arc left in the mask is completed by the ink the frame shows along its fitted ellipse."""
+    sk = draw_sketch(_orange_under_circle(), [[CircleSpec((300.0, 240.0), 40.0)]],
+                     DrawOptions(style=Style.LOOSE, stroke_width_px=2.4), seed=seed, jpeg_quality=80)
+    ins = kp.extract(sk.image)
+    (circle,) = ins.steps[0].symbols
+    assert isinstance(circle, Circle) and not ins.warnings
+    assert np.hypot(*np.subtract(circle.center, (300.0, 240.0))) < 3.0
+
+
+def test_a_headless_curved_stroke_is_not_completed_into_a_circle() -> None:
+    """Only an arc whose missing part the frame shows in ink becomes a circle."""
+    arc = 300 + 45 * np.stack([np.cos(np.linspace(0.3, 4.4, 120)), np.sin(np.linspace(0.3, 4.4, 120))], axis=1)
+    m = np.zeros((480, 640), np.uint8)
+    cv2.polylines(m, [np.round(arc).astype(np.int32)], False, 1, 3)
+    img = np.full((480, 640, 3), 150, np.uint8)
+    img[m > 0] = (0, 230, 90)
+    with pytest.raises(KeypointError) as err:
+        kp.extract(img)
+    assert err.value.code == "arrow_without_head"
+
+
+def test_vector_canvas_larger_than_the_limit_is_refused() -> None:
+    stroke = {"color": [0, 230, 90], "width": 5, "points": [[10, 20, 0], [300, 200, 1]]}
+    for w, h in ((10**6, 10**6), (kp.MAX_CANVAS_PX + 1, 480), (640, kp.MAX_CANVAS_PX + 1), (8192, 8192)):
+        with pytest.raises(ImageFormatError) as err:
+            kp.extract({"width": w, "height": h, "strokes": [stroke]})
+        assert err.value.code == "image_format" and "too large" in str(err.value)
+        assert err.value.region is not None and err.value.region.to_list() == [0, 0, w, h]
+    ink = kp.load_masks({"width": 3840, "height": 2160, "strokes": [stroke]})
+    assert (ink.width, ink.height) == (3840, 2160)  # a 4K tablet's canvas is fine
+
+
+# Benchmark cases on the real scenes (../shared/real_scenes): a short thick V closed into one
+# blob (seed 0 loose 1, 39), a tail dot merged into a big dull green box of the same hue (the
+# ink's colour taken from its brightest pixels; 0 loose 15), a circle's thin shaft broken off
+# its ring (1 geometric 11), a tail dot run into the shaft over a green object read as a head
+# (2 loose 51), speckle of a dull green disc along a shaft (2 geometric 53; 1 loose 23), a
+# circle widened by its blend with a sink read as a blob (2 loose 57), a thin circle broken over
+# orange (2 loose 36), barbed blob tips (1 loose 18, 30).
+REAL_SCENE_CASES = [(0, "loose", 1), (0, "loose", 39), (0, "loose", 15), (1, "geometric", 11), (2, "loose", 51),
+                    (2, "geometric", 53), (1, "loose", 23), (2, "loose", 57), (2, "loose", 36), (1, "loose", 18),
+                    (1, "loose", 30)]
+
+
+@pytest.mark.parametrize("seed,style,index", REAL_SCENE_CASES)
+def test_former_real_scene_benchmark_failures_now_match_every_symbol(seed: int, style: str, index: int) -> None:
+    backgrounds, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(index, Style(style), backgrounds, seed)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+    for i, j in pairs:
+        for key, v in truth[i].points.items():
+            assert np.hypot(*(pred[j].points[key] - v)) < 10.0, key
+
+
+# Sketch layers (exact input) of clutter cases that failed before: a wide pen's small V whose
+# skeleton forks behind the apex into shaft, barb and a short stub on to the tip; a V closed
+# into a blob with one barb showing whose shaft the blob swallowed (the shaft is the stroke
+# the blob lies along, not the longer one); two junctions of a V one pen width apart. The
+# last case is a short arrow whose filled head and tail dot, a few pixels apart, must stay
+# two blobs.
+LAYER_CASES = [(101, "loose", 0), (103, "loose", 25), (104, "loose", 0), (100, "geometric", 26)]
+
+
+@pytest.mark.parametrize("seed,style,index", LAYER_CASES)
+def test_former_layer_failures_now_match_every_symbol(seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), [ProceduralClutter(), ProceduralClutter()], seed)
+    ins = kp.extract(sk.layer)
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+
+
+@pytest.mark.parametrize("index", [1, 39, 48])
+def test_former_real_scene_layer_failures_now_match_every_symbol(index: int) -> None:
+    """Benchmark seed 0, Loose, sketch-layer form (must be exact): the same three V shapes."""
+    backgrounds, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(index, Style.LOOSE, backgrounds, 0)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.layer))
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
