@@ -1,8 +1,8 @@
 """Benchmark of the keypoint module on seeded synthetic sketches with ground truth.
 
 Each case draws a random 1-3 step instruction (sketch_synth.random_steps) in one style onto a
-background (real robot frames from ../shared/real_scenes, procedural clutter, or any other
-BackgroundSource such as sim renders), at a random stroke width (2-14 px), opacity and JPEG
+background (real robot frames from ../shared/real_scenes, top and side views of the sim
+cell, procedural clutter, or any other BackgroundSource), at a random stroke width (2-14 px), opacity and JPEG
 quality (70-95, or PNG), mostly at 640x480 and otherwise at 320x180..1280x720; extraction
 runs on the composited RGB image, the hard input form, unless another form is asked for: the
 RGBA sketch layer alone, or the vector strokes. Distances are in pixels.
@@ -29,6 +29,7 @@ from rovid.sketch_synth import (
     ProceduralClutter,
     Style,
     SynthSketch,
+    cover_image,
     draw_sketch,
     random_steps,
 )
@@ -38,14 +39,43 @@ OTHER_SIZES = ((320, 180), (960, 540), (1280, 720))
 FORMS = ("frame", "layer", "vector")  # camera frame with the sketch on it; RGBA layer alone; tablet strokes
 
 
+class SimRenders:
+    """Top and side camera views of seeded sim tabletops (rendered once, on first use), scaled
+    to cover: the frames a user of the sim cell draws on."""
+
+    name = "sim_renders"
+
+    def __init__(self, seeds: Sequence[int] = (0, 1, 2)):
+        self.seeds = tuple(seeds)
+        self._images: list[tuple[np.ndarray, str]] = []
+
+    def sample(self, rng: np.random.Generator, width: int, height: int) -> tuple[np.ndarray, str]:
+        if not self._images:
+            self._images = self._render()
+        image, name = self._images[int(rng.integers(len(self._images)))]
+        return cover_image(image, width, height), name
+
+    def _render(self) -> list[tuple[np.ndarray, str]]:
+        from rovid.backends import build_cell, resolve_config
+
+        out = []
+        for seed in self.seeds:
+            config = resolve_config("sim", None)
+            config.sections.setdefault("sim", {})["seed"] = seed
+            with build_cell(config) as cell:
+                out += [(cam.read(timeout=5.0).rgb, f"sim_seed{seed}_{name}") for name, cam in cell.cameras.items()]
+        return out
+
+
 def default_backgrounds() -> tuple[list[BackgroundSource], str]:
-    """The real scenes (ROVID_REAL_SCENES or ../shared/real_scenes) and procedural clutter."""
+    """The real scenes (ROVID_REAL_SCENES or ../shared/real_scenes), sim renders and procedural
+    clutter, taken in turn."""
     folder = Path(os.environ.get("ROVID_REAL_SCENES", Path(__file__).resolve().parents[1].parent / "shared" / "real_scenes"))
-    sources: list[BackgroundSource] = [ProceduralClutter()]
-    note = "procedural clutter only (real scenes not found at %s); no sim renders yet" % folder
+    sources: list[BackgroundSource] = [SimRenders(), ProceduralClutter()]
+    note = f"sim renders and procedural clutter, in turn (real scenes not found at {folder})"
     if folder.is_dir():
         sources.insert(0, FolderBackgrounds(folder, "real_scenes"))
-        note = f"real_scenes ({folder.name}) and procedural clutter, alternating; no sim renders yet"
+        note = f"real_scenes ({folder.name}), sim renders and procedural clutter, in turn"
     return sources, note
 
 

@@ -426,10 +426,11 @@ class FolderBackgrounds:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise FileNotFoundError(f"cannot read background image {path}")
-        return _cover(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), width, height), path.name
+        return cover_image(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), width, height), path.name
 
 
-def _cover(img: np.ndarray, width: int, height: int) -> np.ndarray:
+def cover_image(img: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``img`` scaled to cover width x height [px] and cropped about its centre."""
     h, w = img.shape[:2]
     scale = max(width / w, height / h)
     resized = cv2.resize(img, (max(width, round(w * scale)), max(height, round(h * scale))), interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)

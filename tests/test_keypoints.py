@@ -313,3 +313,14 @@ def test_bench_reports_every_metric(capsys) -> None:
     assert result["latency_ms"]["p50"] > 0
     assert run_bench_keypoints(_parse(add_bench_keypoints_parser, ["keypoints", "--n", "1", "--json"])) == 0
     assert "geometric" in json.loads(capsys.readouterr().out)
+
+
+def test_the_bench_draws_on_sim_renders_of_the_cell_too() -> None:
+    from rovid.keypoints_bench import SimRenders, default_backgrounds
+
+    sources, note = default_backgrounds()
+    sim = next(s for s in sources if isinstance(s, SimRenders))
+    assert "sim renders" in note
+    image, name = sim.sample(np.random.default_rng(0), 320, 180)
+    assert image.shape == (180, 320, 3) and name.startswith("sim_seed")
+    assert image.std() > 10, "a rendered table with objects, not a blank frame"
