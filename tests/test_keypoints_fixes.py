@@ -337,6 +337,17 @@ def test_vector_canvas_larger_than_the_limit_is_refused() -> None:
 # (2 loose 51), speckle of a dull green disc along a shaft (2 geometric 53; 1 loose 23), a
 # circle widened by its blend with a sink read as a blob (2 loose 57), a thin circle broken over
 # orange (2 loose 36), barbed blob tips (1 loose 18, 30).
+def real_and_clutter_backgrounds() -> list:
+    """The benchmark's backgrounds when these cases were found (before sim renders joined them):
+    the real scenes and procedural clutter, in turn."""
+    from rovid.keypoints_bench import SimRenders
+
+    sources, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    return [s for s in sources if not isinstance(s, SimRenders)]
+
+
 REAL_SCENE_CASES = [(0, "loose", 1), (0, "loose", 39), (0, "loose", 15), (1, "geometric", 11), (2, "loose", 51),
                     (2, "geometric", 53), (1, "loose", 23), (2, "loose", 57), (2, "loose", 36), (1, "loose", 18),
                     (1, "loose", 30)]
@@ -344,9 +355,7 @@ REAL_SCENE_CASES = [(0, "loose", 1), (0, "loose", 39), (0, "loose", 15), (1, "ge
 
 @pytest.mark.parametrize("seed,style,index", REAL_SCENE_CASES)
 def test_former_real_scene_benchmark_failures_now_match_every_symbol(seed: int, style: str, index: int) -> None:
-    backgrounds, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
+    backgrounds = real_and_clutter_backgrounds()
     sk = make_case(index, Style(style), backgrounds, seed)
     ins = kp.extract(sk.image)
     truth, pred = _items(sk.truth), _items(ins)
@@ -379,9 +388,7 @@ def test_former_layer_failures_now_match_every_symbol(seed: int, style: str, ind
 @pytest.mark.parametrize("index", [1, 39, 48])
 def test_former_real_scene_layer_failures_now_match_every_symbol(index: int) -> None:
     """Benchmark seed 0, Loose, sketch-layer form (must be exact): the same three V shapes."""
-    backgrounds, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
+    backgrounds = real_and_clutter_backgrounds()
     sk = make_case(index, Style.LOOSE, backgrounds, 0)
     truth, pred = _items(sk.truth), _items(kp.extract(sk.layer))
     assert len(_match(truth, pred)) == len(truth) == len(pred)
