@@ -963,13 +963,13 @@ def prune(g: Graph) -> None:
 def _contract_short_links(g: Graph, limit: float, blob_limit: float) -> None:
     """A thick stroke's three-way meeting often thins into two junctions joined by a stub
     (shorter than limit; a blob and what it touches: blob_limit, less far, as a short
-    arrow's head and tail dot are not far apart)."""
+    arrow's head and tail dot are not far apart; see _head_and_dot for two blobs)."""
     while True:
         looped = {e.a for e in g.edges if e.a == e.b}
         link = next((i for i, e in enumerate(g.edges) if e.a != e.b and e.length < limit
                      and g.nodes[e.a].kind != "end" and g.nodes[e.b].kind != "end"
                      and (e.length < blob_limit or g.nodes[e.a].kind == g.nodes[e.b].kind == "junction")
-                     and not _blob_and_ring(g, e, looped)), None)
+                     and not _blob_and_ring(g, e, looped) and not _head_and_dot(g, e)), None)
         if link is None:
             return
         keep, gone = g.edges[link].a, g.edges[link].b
@@ -981,6 +981,16 @@ def _contract_short_links(g: Graph, limit: float, blob_limit: float) -> None:
         for e in g.edges:
             e.a = keep if e.a == gone else e.a
             e.b = keep if e.b == gone else e.b
+
+
+def _head_and_dot(g: Graph, e: Edge) -> bool:
+    """Whether a link joins two blobs that nothing else longer than a spur touches: a short
+    arrow's filled head and tail dot, a few pixels apart; joined, they would be one blob and
+    the arrow lost. (A blob that a longer stroke leaves, a thick spot by a tail dot, is joined.)"""
+    if not g.nodes[e.a].kind == g.nodes[e.b].kind == "blob":
+        return False
+    spur = 2.0 * g.half_width + 4.0
+    return all(f is e or f.length <= spur for f in g.edges if f.a in (e.a, e.b) or f.b in (e.a, e.b))
 
 
 def _blob_and_ring(g: Graph, e: Edge, looped: set[int]) -> bool:
@@ -1139,6 +1149,8 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # the rim or shadow of a dull object of the ink's hue
     if rgb is not None and others is not None and _is_fringe(comp, others, rgb):
         return parts  # another colour's ink blended with a background of this hue
+    if rgb is not None and hw <= EDGE_BLEND_MAX_HW and _is_edge_blend(comp, rgb):
+        return parts  # the anti-aliased edge between two background colours (red on white reads pink)
     parts = _parse_strokes(comp, dt, hw, offset, config)
     parts.half_width = hw
     if rgb is not None and hw >= SPECKLE_MIN_HW and _troubles(parts, config):
@@ -1150,6 +1162,35 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
                 parts = alt
                 parts.half_width = hw
     return parts
+
+
+EDGE_BLEND_MAX_HW = 1.5  # only marks this thin (half-width, px) can be an edge's blend
+EDGE_BLEND_WINDOW_PX = 7  # the neighbourhood whose colours a blend lies between
+EDGE_BLEND_MAX_OUTSIDE = 4.0  # 8-bit levels: a blend lies (this nearly) within its neighbours' range
+EDGE_BLEND_MIN_CONTRAST = 60.0  # ... of a strong edge (8-bit levels of range, in some channel)
+
+
+def _is_edge_blend(comp: np.ndarray, rgb: np.ndarray) -> bool:
+    """Whether a thin mark is the blend along an edge between two background colours rather
+    than ink: a pen's stroke is an extremum of colour (in some channel it lies well beyond
+    everything around it: brighter, or more saturated), an edge's blend a ramp (in every
+    channel it lies between the colours on either side). Judged by the median, over the
+    mark, of how far its colour lies outside the per-channel range of the pixels around it
+    (the mark and its one-pixel rim left out), where that range spans a strong edge."""
+    window = np.ones((EDGE_BLEND_WINDOW_PX, EDGE_BLEND_WINDOW_PX), np.uint8)
+    excluded = cv2.dilate(comp, np.ones((3, 3), np.uint8)) > 0
+    inside = comp > 0
+    outside = np.zeros(int(np.count_nonzero(inside)), np.int16)
+    contrast = np.zeros_like(outside)
+    for c in range(3):
+        plane = np.ascontiguousarray(rgb[..., c])
+        hi = cv2.dilate(np.where(excluded, 0, plane).astype(np.uint8), window)[inside].astype(np.int16)
+        lo = cv2.erode(np.where(excluded, 255, plane).astype(np.uint8), window)[inside].astype(np.int16)
+        v = plane[inside].astype(np.int16)
+        seen = hi >= lo  # some neighbour outside the mark in the window
+        outside = np.maximum(outside, np.where(seen, np.maximum(0, np.maximum(v - hi, lo - v)), 0))
+        contrast = np.maximum(contrast, np.where(seen, hi - lo, 0))
+    return float(np.median(outside)) <= EDGE_BLEND_MAX_OUTSIDE and float(np.median(contrast)) >= EDGE_BLEND_MIN_CONTRAST
 
 
 def _troubles(parts: _Parts, config: KeypointConfig) -> int:
@@ -1296,6 +1337,8 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
                 head = _small_filled_head(g, comp, n, inc)
             if head is None and len(inc) == 3:
                 head = _stub_head(g, comp, n, inc)
+            if head is None and len(inc) == 3:
+                head = _side_joined_v_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
         elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind != "blob"):
@@ -1368,6 +1411,62 @@ def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) ->
     is only roughly the head's, so neither test alone is safe)."""
     rel = verts - attach
     return verts[int(np.argmax(np.linalg.norm(rel, axis=1) + rel @ forward))]
+
+
+V_SIDE_SPREAD_DEG = (25.0, 100.0)  # the angle between the barbs of a V whose shaft joins one barb from the side
+V_SIDE_MIN_STRAIGHT_DEG = 150.0  # ... that barb runs on straight through the junction
+
+
+def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
+    """An open V whose shaft meets one of its barbs below the apex (a hand's V drawn a little
+    off the shaft's end, or a wide pen's notch filled in): at the junction that barb runs on
+    straight (a free end each way, chords at least V_SIDE_MIN_STRAIGHT_DEG apart); along one
+    side it turns at the apex (the point farthest from that edge's chord) into the other
+    barb, V_SIDE_SPREAD_DEG apart, which runs out to a free end. Barbs are a head's size,
+    and the shaft, longer than either side, leaves the junction backwards, behind the V.
+    The tip is the ink ahead of the apex along the V's axis, less the pen's half-width.
+    """
+    hw = g.half_width
+    size = max(14.0, 8.4 * hw)
+    reach = 2 * hw, max(6.0, 3 * hw)
+    xy = g.nodes[n].xy
+    best = None
+    for shaft in inc:
+        a, b = [i for i in inc if i != shaft]
+        if g.nodes[g.other(a, n)].kind != "end" or g.nodes[g.other(b, n)].kind != "end":
+            continue
+        if g.edges[shaft].length < max(g.edges[a].length, g.edges[b].length):
+            continue
+        for apex_edge, stub in ((a, b), (b, a)):
+            pts = g.edges[apex_edge].from_node(n)
+            end, stub_end = pts[-1], g.edges[stub].from_node(n)[-1]
+            if g.edges[stub].length + g.edges[apex_edge].length > 2 * BARB_MAX_HEADS * size:
+                continue
+            chord = _unit(end - xy)
+            rel = pts - xy
+            k = int(np.argmax(np.abs(rel[:, 0] * chord[1] - rel[:, 1] * chord[0])))
+            apex = pts[k]
+            l_in, l_out = float(np.linalg.norm(apex - xy)), float(np.linalg.norm(end - apex))
+            if min(l_in, l_out) < max(3.0, hw) or l_out < 0.3 * size:
+                continue
+            to_apex, to_stub = _unit(apex - xy), _unit(stub_end - xy)
+            if float(np.dot(to_apex, to_stub)) > math.cos(math.radians(V_SIDE_MIN_STRAIGHT_DEG)):
+                continue  # the barb through the junction is not straight
+            back, ahead = -to_apex, _unit(end - apex)
+            spread = math.degrees(math.acos(np.clip(float(np.dot(back, ahead)), -1.0, 1.0)))
+            if not V_SIDE_SPREAD_DEG[0] <= spread <= V_SIDE_SPREAD_DEG[1]:
+                continue
+            axis = _unit(back + ahead)  # from the apex back between the barbs
+            if float(np.dot(_direction_at(g.edges[shaft].from_node(n), *reach), axis)) < 0.3:
+                continue  # the shaft must leave backwards, behind the V
+            score = float(np.dot(to_apex, -to_stub))
+            if best is None or score > best[0]:
+                best = (score, shaft, apex.copy(), -axis)
+    if best is None:
+        return None
+    _, shaft, apex, forward = best
+    far = march_to_edge(comp, apex, forward, 6 * hw + 6)
+    return _Head(n, shaft, apex + forward * max(0.0, far - hw), 0.6)
 
 
 STUB_MAX_BEND_DEG = 50.0  # an apex stub continues the shaft forward within this angle
@@ -1762,9 +1861,28 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     pts = np.concatenate(chain)[::-1]  # tail -> head
     tail, conf_tail = _tail_point(g, comp, cur, pts, loop)
     path = np.concatenate([[tail], pts, [head.tip]])
+    if _through_thick_ink(comp, pts, g.half_width):
+        parts.leftovers.append(pts + offset)
+        return  # the "shaft" is the medial axis of a filled shape (an object of the ink's hue)
     arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
                   tuple(head.tip + offset), confidence=float(head.score * conf_tail))
     parts.arrows.append((arrow, path + offset))
+
+
+SHAFT_MAX_THICK_FRACTION = 0.5  # a shaft runs through ink much wider than its pen along at most this much of its length
+
+
+def _through_thick_ink(comp: np.ndarray, pts: np.ndarray, hw: float) -> bool:
+    """Whether a traced shaft (crop points, tail -> head) runs mostly through ink far wider
+    than the pen (distance to the edge beyond 2 half-widths + 1.5 px): the medial axis of a
+    filled object of the ink's hue (a block's face), not a stroke; a real shaft is that
+    thick only where it meets a head, a tail dot or another stroke."""
+    if len(pts) < 4:
+        return False
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    xi = np.clip(pts[:, 0].astype(int), 0, comp.shape[1] - 1)
+    yi = np.clip(pts[:, 1].astype(int), 0, comp.shape[0] - 1)
+    return float(np.mean(dt[yi, xi] > 2.0 * hw + 1.5)) > SHAFT_MAX_THICK_FRACTION
 
 
 def _tail_point(g: Graph, comp: np.ndarray, n: int, pts: np.ndarray, loop: _Loop | None) -> tuple[np.ndarray, float]:
@@ -1832,7 +1950,7 @@ def ink_components(mask: np.ndarray, min_area: int, border: int = 3, found: tupl
 
 
 FRINGE_REACH_PX = 2  # how close to another colour's ink a thin mark must lie to be its JPEG fringe
-FRINGE_MIN_FRACTION = 0.8  # ... and how much of it
+FRINGE_MIN_FRACTION = 0.75  # ... and how much of it
 
 
 FRINGE_CHROMA_MARGIN = 20.0  # ... while duller (8-bit chroma) than that ink
@@ -1861,7 +1979,7 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
 # stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
 BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
 BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
-BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 16.0, math.cos(math.radians(25.0))  # the other within this angle
+BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
 BRIDGE_MIN_SKELETON_PX = 5  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
@@ -2008,6 +2126,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
     found: list = []  # the mask's contours, for ink_components when bridging leaves it as it is
+    shortest: dict[int, float] = {}  # per arrow (by id), the least length of a drawn one (raster input)
     if rgb is not None:
         bridged = bridge_gaps(mask, others, config.digit_max_size_px, found)
         if bridged is not mask:
@@ -2023,10 +2142,18 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
         arrows += parts.arrows
+        if rgb is not None:
+            shortest.update({id(a): max(14.0, 8.4 * parts.half_width) for a, _ in parts.arrows})
         circles += parts.circles
         warnings += parts.warnings
         warnings += _headless_warnings(parts, entry, config)
     symbols = _attach_rotations(arrows, circles)
+    if shortest:
+        # a free arrow (not a circle's rotation) shorter than an arrowhead of its pen is the
+        # corner of a same-hue object (a block's face), not a drawn arrow: heads are about
+        # max(14, 8.4 half-widths) long, and a hand's shaft is longer still
+        length = {id(a): float(np.hypot(*np.diff(path, axis=0).T).sum()) for a, path in arrows}
+        symbols = [sym for sym in symbols if not isinstance(sym, Arrow) or length[id(sym)] >= shortest[id(sym)]]
     arm = _arm_digit(small, symbols)
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]

@@ -392,3 +392,76 @@ def test_former_real_scene_layer_failures_now_match_every_symbol(index: int) -> 
     sk = make_case(index, Style.LOOSE, backgrounds, 0)
     truth, pred = _items(sk.truth), _items(kp.extract(sk.layer))
     assert len(_match(truth, pred)) == len(truth) == len(pred)
+
+
+@pytest.fixture(scope="module")
+def bench_backgrounds():
+    """The benchmark's default backgrounds (real scenes, sim renders, clutter, in turn)."""
+    sources, _ = default_backgrounds()
+    if len(sources) != 3:
+        pytest.skip("real scenes not found: the benchmark's case indices differ")
+    return sources
+
+
+# Benchmark cases (default backgrounds, sim renders among them) that failed before:
+# - a saturated blue block in a sim render whose skeleton, with a leg or a corner as a small
+#   "filled head", read as an arrow: its shaft ran through ink far wider than the pen;
+# - a short arrow whose filled head and tail dot are joined by a link shorter than a pen
+#   width: the two blobs were merged into one and the arrow lost;
+# - an open V whose shaft joins one barb below the apex (the skeleton's junction lies on
+#   the barb, which turns at the apex into the other barb).
+# - a block's face or corner read as an arrow shorter than an arrowhead of its pen;
+# - the teal blend of a green circle's rim over a dark blue block, hugging the green ink
+#   along three quarters of its pixels (a fringe, not a blue stroke);
+# - the pink anti-aliased edge of a red object on white or of a grey rod on red (a ramp
+#   between two background colours, not a stroke);
+# - a thin blue shaft over wood broken into fragments with a 23-px gap (bridged now up to
+#   BRIDGE_MAX_GAP_PX, ends facing each other within 25 degrees).
+BENCH_CASES = [(0, "loose", 31), (1, "geometric", 4), (1, "loose", 16), (0, "geometric", 26), (2, "loose", 19),
+                   (1, "geometric", 16), (1, "loose", 10), (2, "loose", 10), (0, "loose", 3), (1, "loose", 38),
+                   (0, "loose", 7)]
+
+
+@pytest.mark.parametrize("seed,style,index", BENCH_CASES)
+def test_former_sim_render_benchmark_failures_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
+                                                                     index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+
+
+def test_side_joined_v_head_points_at_the_apex() -> None:
+    """A layer with an open V whose shaft meets the left barb below the apex."""
+    layer = np.zeros((200, 200, 4), np.uint8)
+    ink = (30, 110, 230, 255)
+    cv2.line(layer, (60, 60), (60, 100), ink, 9)  # left barb, down from the apex
+    cv2.line(layer, (60, 60), (100, 68), ink, 9)  # right barb
+    cv2.line(layer, (60, 80), (150, 170), ink, 9)  # the shaft, joining the left barb below the apex
+    ins = kp.extract(layer)
+    (arrow,) = ins.steps[0].symbols
+    assert isinstance(arrow, Arrow)
+    assert np.hypot(arrow.head[0] - 58, arrow.head[1] - 58) < 8.0
+    assert np.hypot(arrow.tail[0] - 150, arrow.tail[1] - 170) < 8.0
+
+
+def test_edge_blend_is_told_from_a_thin_stroke() -> None:
+    """A two-pixel pink ramp between red and white is an edge's blend; a two-pixel pink
+    stroke on wood, or across the same edge, is ink."""
+    img = np.zeros((40, 60, 3), np.uint8)
+    img[:, :30] = (200, 30, 30)
+    img[:, 32:] = (240, 240, 240)
+    img[:, 30] = (213, 100, 100)
+    img[:, 31] = (227, 170, 170)
+    comp = np.zeros((40, 60), np.uint8)
+    comp[3:-3, 30:32] = 1
+    assert kp._is_edge_blend(comp, img)
+    wood = np.full((40, 60, 3), (170, 125, 80), np.uint8)
+    wood[3:-3, 30:32] = (255, 106, 138)
+    assert not kp._is_edge_blend(comp, wood)
+    across = img.copy()
+    across[20:22, 3:-3] = (255, 106, 138)
+    stroke = np.zeros((40, 60), np.uint8)
+    stroke[20:22, 3:-3] = 1
+    assert not kp._is_edge_blend(stroke, across)
