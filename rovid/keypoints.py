@@ -1401,27 +1401,16 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     _, tri = cv2.minEnclosingTriangle(hull)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
-    tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind)
+    tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
     return _Head(n, shaft, tip, score * min(1.0, solidity))
 
 
-def _triangle_tip(verts: np.ndarray, attach: np.ndarray) -> np.ndarray:
-    """The corner of a filled head that the arrow points at: the one opposite the side where
-    the shaft joins (the base, between the two barbs) and farthest from the join.
-
-    The shaft's own direction is not used: a shaft that bends sharply just before a nearly
-    equilateral head comes in along the base, past one barb, pointing at the other barb
-    rather than at the tip."""
-    far = np.linalg.norm(verts - attach, axis=1)
-    off_base = np.array([_segment_distance(attach, verts[(k + 1) % 3], verts[(k + 2) % 3]) for k in range(3)])
-    return verts[int(np.argmax(far - off_base))]
-
-
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """Distance from point p to the segment a-b."""
-    ab = b - a
-    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-9), 0.0, 1.0))
-    return float(np.linalg.norm(p - (a + t * ab)))
+def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """The corner of a filled head that the arrow points at: far from where the shaft joins
+    and ahead along the shaft's direction of travel (a bent shaft's direction near the head
+    is only roughly the head's, so neither test alone is safe)."""
+    rel = verts - attach
+    return verts[int(np.argmax(np.linalg.norm(rel, axis=1) + rel @ forward))]
 
 
 V_SIDE_SPREAD_DEG = (25.0, 100.0)  # the angle between the barbs of a V whose shaft joins one barb from the side
@@ -1779,7 +1768,7 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         # a thick stretch of shaft that makes it long rather than round, does not (a disc: 0.6)
         triangular = float(np.clip((len(shape) / max(float(tri_area), 1.0) - HEAD_MIN_TRIANGLE_FILL) / 0.2, 0.2, 1.0))
         forward = -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width))
-        tip = _triangle_tip(verts, attach)
+        tip = _triangle_tip(verts, attach, forward)
         # a filled head is about as wide across the shaft as it is long; a stretch of stroke
         # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
         along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))

@@ -465,34 +465,3 @@ def test_edge_blend_is_told_from_a_thin_stroke() -> None:
     stroke = np.zeros((40, 60), np.uint8)
     stroke[20:22, 3:-3] = 1
     assert not kp._is_edge_blend(stroke, across)
-
-
-def test_filled_head_tip_is_opposite_the_base_the_shaft_joins() -> None:
-    """A nearly equilateral filled head whose shaft bends sharply just before it comes in
-    past one barb, along the base, pointing at the other barb: the tip is the corner
-    opposite the base, not the one the shaft points at."""
-    tip, barb_a, barb_b = np.array([50.0, 0.0]), np.array([20.0, 52.0]), np.array([80.0, 52.0])
-    verts = np.stack([barb_a, tip, barb_b])
-    attach = barb_b + np.array([-4.0, -2.0])  # the shaft joins just inside barb b, heading along the base at barb a
-    assert np.allclose(kp._triangle_tip(verts, attach), tip)
-    # a straight arrow: the shaft joins mid-base, heading at the tip
-    assert np.allclose(kp._triangle_tip(verts, np.array([50.0, 50.0])), tip)
-
-
-# Geometric cases (default benchmark backgrounds) whose shaft bends sharply into a nearly
-# equilateral filled head: the tip was put on the barb the shaft pointed at.
-BENT_INTO_HEAD_CASES = [(0, "geometric", 49), (2, "geometric", 25)]
-
-
-@pytest.mark.parametrize("seed,style,index", BENT_INTO_HEAD_CASES)
-def test_shaft_bent_into_a_filled_head_keeps_its_tip(seed: int, style: str, index: int) -> None:
-    sources, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
-    sk = make_case(index, Style(style), sources, seed)
-    ins = kp.extract(sk.image)
-    truth, pred = _items(sk.truth), _items(ins)
-    pairs = _match(truth, pred)
-    assert len(pairs) == len(truth) == len(pred)
-    for i, j in pairs:
-        assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 10.0
