@@ -74,6 +74,13 @@ def shape_poses(client: int, shapes: list[VisualShape]) -> list[tuple[Xyz, Quat]
     return [p.multiplyTransforms(*frames[s.body, s.link], *s.local) for s in shapes]
 
 
+def frame_arrays(image: tuple[Any, ...]) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:
+    """RGB, depth buffer and segmentation as (H, W[, 3]) arrays from ``p.getCameraImage``'s answer."""
+    width, height, rgba, zbuf, seg = image
+    rgb = np.asarray(rgba, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+    return rgb, np.asarray(zbuf, np.float32).reshape(height, width), np.asarray(seg, np.int32).reshape(height, width)
+
+
 class RenderProcess:
     """The parent's side: one child, one request at a time (a lock orders the callers). A child
     that died fails the frame it was asked for, and the next frame starts a new one."""
@@ -173,12 +180,11 @@ class _Mirror:
                projection: list[float]) -> tuple[str, NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:
         for body, (xyz, quat) in zip(self.bodies, poses):
             p.resetBasePositionAndOrientation(body, xyz, quat, physicsClientId=self.client)
-        _, _, rgba, zbuf, seg = p.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
-                                                 renderer=p.ER_TINY_RENDERER, physicsClientId=self.client)
-        rgb = np.asarray(rgba, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
-        seg = np.asarray(seg, np.int32).reshape(height, width)
+        image = p.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
+                                 renderer=p.ER_TINY_RENDERER, physicsClientId=self.client)
+        rgb, zbuf, seg = frame_arrays(image)
         parent = np.where(seg >= 0, self.parent_of[np.clip(seg, 0, len(self.parent_of) - 1)], -1).astype(np.int32)
-        return "frame", rgb, np.asarray(zbuf, np.float32).reshape(height, width), parent
+        return "frame", rgb, zbuf, parent
 
 
 def main() -> int:

@@ -32,7 +32,7 @@ from drivers.clock import request_realtime
 from drivers.config import build_device_config, DeviceSpec
 from drivers.errors import ConfigError, ConnectionLost
 from drivers.poses import Pose, make_pose, quat_to_matrix
-from sim_backends.render_process import RenderProcess, shape_poses, visual_shapes
+from sim_backends.render_process import RenderProcess, frame_arrays, shape_poses, visual_shapes
 from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 
 log = logging.getLogger(__name__)
@@ -177,10 +177,9 @@ class SimWorld:
             with self.lock:
                 client = self.require_open(who)
                 t = self.stamp()
-                _, _, rgba, zbuf, seg = p.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
-                                                         renderer=p.ER_TINY_RENDERER, physicsClientId=client)
-            rgb = np.asarray(rgba, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
-            return t, rgb, np.asarray(zbuf, np.float32).reshape(height, width), np.asarray(seg, np.int32).reshape(height, width)
+                image = p.getCameraImage(width, height, viewMatrix=view, projectionMatrix=projection,
+                                         renderer=p.ER_TINY_RENDERER, physicsClientId=client)
+            return (t, *frame_arrays(image))
         with self.lock:
             client = self.require_open(who)
             t = self.stamp()
