@@ -1242,7 +1242,8 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
     _absorb_overshoots(g, loops, used)
     on_loops = set().union(*(lp.nodes for lp in loops)) if loops else set()
-    heads = _find_heads(g, comp, used, on_loops)
+    on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring)) if loops else set()
+    heads = _find_heads(g, comp, used, on_loops, on_circles)
     heads += _corner_heads(g, comp, used, heads)
     for head in heads:
         used.add(head.edge)
@@ -1320,8 +1321,10 @@ def _absorb_overshoots(g: Graph, loops: list[_Loop], used: set[int]) -> None:
                     lp.edges.add(i)
 
 
-def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) -> list[_Head]:
-    """Filled or open arrowheads at nodes that are not on a circle."""
+def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int],
+                on_circles: set[int] = frozenset()) -> list[_Head]:
+    """Filled or open arrowheads at nodes that are not on a circle (on_loops: the nodes of
+    circles and tail rings; on_circles: of circles alone, where a rotation's barb may end)."""
     heads = []
     for n, node in enumerate(g.nodes):
         if n in on_loops:
@@ -1332,7 +1335,7 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int]) 
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 3 and node.kind == "junction":
-            head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc))
+            head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc), on_circles)
             if head is None:
                 head = _small_filled_head(g, comp, n, inc)
             if head is None and len(inc) == 3:
@@ -1779,15 +1782,22 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed, _roundness(shape))
 
 
-def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
-    """An open V: two short free barbs and a shaft meeting at the tip, barbs sweeping back."""
+def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int], on_circles: set[int] = frozenset()) -> _Head | None:
+    """An open V: two short free barbs and a shaft meeting at the tip, barbs sweeping back.
+
+    A rotation arrow's head lies close to its circle: one barb may run into the circle's
+    stroke (end at a node of on_circles) when it is no longer than a barb can be and its
+    partner is free."""
     hw = g.half_width
     lengths = [g.edges[i].length for i in inc]
     dirs = [_direction_at(g.edges[i].from_node(n), 2 * hw, max(6.0, 3 * hw)) for i in inc]
+    longest = BARB_MAX_HEADS * max(14.0, 8.4 * hw)
     best = None
     for s in range(3):
         barbs = [i for i in range(3) if i != s]
-        if any(g.nodes[g.other(inc[b], n)].kind != "end" for b in barbs):
+        ends = [g.nodes[g.other(inc[b], n)].kind == "end" for b in barbs]
+        touching = [not e and g.other(inc[b], n) in on_circles and lengths[b] <= longest for b, e in zip(barbs, ends)]
+        if not (all(ends) or (any(ends) and any(touching))):
             continue
         lb = [lengths[b] for b in barbs]
         if max(lb) > 3.0 * max(min(lb), 1.0) or max(lb) > 1.2 * lengths[s] + 10:

@@ -465,3 +465,40 @@ def test_edge_blend_is_told_from_a_thin_stroke() -> None:
     stroke = np.zeros((40, 60), np.uint8)
     stroke[20:22, 3:-3] = 1
     assert not kp._is_edge_blend(stroke, across)
+
+
+def test_rotation_head_whose_barb_runs_into_its_circle_is_read() -> None:
+    """A layer with a circle and a rotation arc around it whose V head has its inner barb
+    drawn into the circle's stroke: the barb ends on the circle, not at a free end."""
+    layer = np.zeros((400, 400, 4), np.uint8)
+    ink = (40, 200, 90, 255)
+    cv2.circle(layer, (200, 200), 60, ink, 9)
+    th = np.radians(np.linspace(90, -20, 80))
+    arc = np.stack([200 + 86 * np.cos(th), 200 + 86 * np.sin(th)], 1)
+    cv2.polylines(layer, [np.round(arc).astype(np.int32)], False, ink, 9)
+    tip, d = arc[-1], (arc[-1] - arc[-6]) / np.linalg.norm(arc[-1] - arc[-6])
+    for deg, length in ((35.0, 40.0), (-35.0, 30.0)):  # the first barb reaches the circle
+        a = np.radians(deg)
+        end = tip - np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ d * length
+        cv2.line(layer, tuple(np.round(tip).astype(int)), tuple(np.round(end).astype(int)), ink, 9)
+    ins = kp.extract(layer)
+    (circle,) = ins.steps[0].symbols
+    assert isinstance(circle, Circle) and circle.rotation is not None
+    assert np.hypot(*(np.array(circle.rotation.head) - tip)) < 8.0
+    assert np.hypot(*(np.array(circle.rotation.tail) - arc[0])) < 8.0
+    assert not ins.warnings
+
+
+# Benchmark cases (default backgrounds) of rotation arrows whose V head's inner barb runs
+# into the circle's stroke.
+ROTATION_BARB_CASES = [(3, "loose", 2), (9, "loose", 15), (11, "loose", 42)]
+
+
+@pytest.mark.parametrize("seed,style,index", ROTATION_BARB_CASES)
+def test_former_rotation_barb_failures_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
+                                                              index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
