@@ -2242,11 +2242,18 @@ def _could_be_arc(pts: np.ndarray) -> bool:
     return arc >= 1.2 * float(np.hypot(*(pts[0] - pts[-1])))
 
 
+HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and this many half-widths is a headless shaft
+
+
 def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
+    """A warning for each leftover stroke of a component long enough to be a shaft: twice a
+    digit's size, or for a thin pen (whose short arrows are shorter than that) a digit's size
+    and HEADLESS_MIN_HALF_WIDTHS half-widths (px)."""
+    shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
     out = []
     for pts in parts.leftovers:
         length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-        if length >= 2 * config.digit_max_size_px:
+        if length >= shaft:
             out.append(KeypointWarning("arrow_without_head",
                                        f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
                                        "(draw an open V or a filled triangle at the goal)", _region(pts, 2)))

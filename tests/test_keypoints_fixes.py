@@ -502,3 +502,19 @@ def test_former_rotation_barb_failures_now_match_every_symbol(bench_backgrounds,
     truth, pred = _items(sk.truth), _items(ins)
     assert len(_match(truth, pred)) == len(truth) == len(pred)
     assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+
+
+@pytest.mark.parametrize("pen,length,warned", [(3, 60, True), (2, 40, True), (3, 30, False), (12, 60, False)])
+def test_a_short_headless_thin_stroke_is_warned_about(pen: int, length: int, warned: bool) -> None:
+    """A thin pen's short arrow whose head is lost is a shaft shorter than twice a digit: it
+    is warned about from a digit's size and 20 half-widths on (not a wide pen's short mark)."""
+    layer = np.zeros((300, 400, 4), np.uint8)
+    ink = (40, 200, 90, 255)
+    cv2.circle(layer, (100, 150), 40, ink, 3)
+    cv2.line(layer, (250, 150), (250 + length, 150), ink, pen)
+    ins = kp.extract(layer)
+    headless = [w for w in ins.warnings if w.code == "arrow_without_head"]
+    assert len(headless) == int(warned)
+    if warned:
+        r = headless[0].region
+        assert r.x0 <= 250 and r.x1 >= 250 + length and r.y0 <= 150 <= r.y1
