@@ -942,9 +942,10 @@ def _xy(pix: np.ndarray, w: int) -> np.ndarray:
 LINK_MAX_HALF_WIDTHS = 2.5  # two junctions joined by a link shorter than this many half-widths (+1 px) are one
 
 
-def prune(g: Graph) -> None:
+def prune(g: Graph, lone_shafts: bool = False) -> None:
     """Join junctions a few pixels apart, drop short spurs off junctions, then join edges
-    through nodes left with two edges."""
+    through nodes left with two edges. lone_shafts: a blob's longest spur stays when the
+    blob would be left with no edge (see _keep_lone_shaft)."""
     _contract_short_links(g, max(3.0, LINK_MAX_HALF_WIDTHS * g.half_width + 1.0), max(3.0, 2.0 * g.half_width + 1.0))
     _merge_parallel_edges(g, max(14.0, 8.4 * g.half_width))
     spur = max(2.5, 1.6 * g.half_width)
@@ -956,8 +957,27 @@ def prune(g: Graph) -> None:
                 if (g.nodes[end].kind == "end" and g.nodes[other].kind != "end"
                         and e.length < (spur * 1.9 if blob else spur) and (blob or len(g.incident(other)) >= 3)):
                     drop.add(i)
+        if lone_shafts:
+            _keep_lone_shaft(g, drop, spur)
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
         _merge_pass_through(g)
+
+
+def _keep_lone_shaft(g: Graph, drop: set[int], spur: float) -> None:
+    """A short arrow with a big filled head and a tail dot can be one blob whose free ends
+    are all within a blob's spur length: of a blob no bigger than a head (at most a head
+    length squared, px) that would be left with no edge at all, the longest free end (when
+    longer than a junction's spur, px) is its shaft and stays. (A same-hue object's blob
+    next to a thin pen is far bigger than the pen's heads.)"""
+    size = max(14.0, 8.4 * g.half_width)
+    for n, node in enumerate(g.nodes):
+        if node.kind != "blob" or len(node.blob) > size * size:
+            continue
+        inc = g.incident(n)
+        if inc and all(i in drop for i in inc):
+            longest = max(inc, key=lambda i: g.edges[i].length)
+            if g.edges[longest].length >= spur:
+                drop.discard(longest)
 
 
 def _contract_short_links(g: Graph, limit: float, blob_limit: float) -> None:
@@ -1223,6 +1243,13 @@ def _parse_strokes(comp: np.ndarray, dt: np.ndarray, hw: float, offset: np.ndarr
         if t_plain < t_blob or (t_plain == t_blob and ((_strength(plain) > 0 and _strength(parts) == 0)
                                                        or len(plain.circles) > len(parts.circles))):
             parts = plain
+    if not (parts.arrows or parts.circles) and any(nd.kind == "blob" and not g.incident(n) for n, nd in enumerate(g.nodes)):
+        # nothing found, and a blob lost all its edges as spurs: a short arrow whose big
+        # filled head, shaft and tail dot thickened into one blob?
+        lone = _Parts()
+        _parse_graph(build_graph(comp, hw, dt=dt, skel=skel), comp, offset, config, lone, lone_shafts=True)
+        if lone.arrows:
+            parts = lone
     return parts
 
 
@@ -1234,9 +1261,11 @@ def _strength(parts: _Parts) -> float:
     return max([a.confidence for a, _ in parts.arrows] + [c.confidence for c in parts.circles], default=0.0)
 
 
-def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: KeypointConfig, parts: _Parts) -> None:
-    """Arrows, circles, leftovers and warnings of one component's stroke graph, into parts."""
-    prune(g)
+def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: KeypointConfig, parts: _Parts,
+                 lone_shafts: bool = False) -> None:
+    """Arrows, circles, leftovers and warnings of one component's stroke graph, into parts
+    (lone_shafts: see prune)."""
+    prune(g, lone_shafts)
     _drop_apex_stubs(g)
     loops = _find_loops(g, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()

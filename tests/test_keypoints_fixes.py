@@ -518,3 +518,15 @@ def test_a_short_headless_thin_stroke_is_warned_about(pen: int, length: int, war
     if warned:
         r = headless[0].region
         assert r.x0 <= 250 and r.x1 >= 250 + length and r.y0 <= 150 <= r.y1
+
+
+def test_short_arrow_read_as_one_blob_keeps_its_shaft() -> None:
+    """A short wide-pen arrow with a big filled head and a tail dot thickens into one blob
+    whose free ends are all spur-short: the longest is its shaft, not pruned away."""
+    bg = np.full((300, 400, 3), 200, np.uint8)
+    sk = draw_sketch(bg, [[ArrowSpec((250.0, 150.0), (170.0, 140.0), 0.0, "dot")]],
+                     DrawOptions(style=Style.GEOMETRIC, stroke_width_px=12.0), seed=0, jpeg_quality=90)
+    (arrow,) = kp.extract(sk.image).steps[0].symbols
+    assert isinstance(arrow, Arrow)
+    assert np.hypot(arrow.head[0] - 170, arrow.head[1] - 140) < 8.0
+    assert np.hypot(arrow.tail[0] - 250, arrow.tail[1] - 150) < 8.0
