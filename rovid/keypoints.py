@@ -1400,6 +1400,9 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
         return None
     pts = g.edges[shaft].from_node(n)
     forward = -_direction_at(pts, 2 * hw, max(6.0, 3 * hw))
+    forked = bool(spokes) or g.nodes[n].kind == "junction"  # a junction left alone had spokes, pruned
+    if not forked and _turns_back(pts, forward, size):
+        return None  # a V's barb end whose partner merged with the shaft: the corner is wide, not a head
     # the ink within 1.2 head lengths of the node (only that disc's box is looked at)
     cx, cy = np.round(g.nodes[n].xy - 0.5).astype(int)
     r = int(math.ceil(1.2 * size))
@@ -1425,7 +1428,6 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     # ends being a little wider too; a solid one (a small triangle whose corners JPEG or a
     # pale background thinned) a little less so, and it scores lower: a tail dot at the
     # other end must not tie with it
-    forked = bool(spokes) or g.nodes[n].kind == "junction"  # a junction left alone had spokes, pruned
     bare = 4 * hw + 2 if solidity >= 0.85 else 5 * hw + 2
     if solidity < 0.8 or width < (bare if not forked else 2 * hw + 5):
         return None
@@ -1435,6 +1437,21 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
     return _Head(n, shaft, tip, score * min(1.0, solidity))
+
+
+BARE_HEAD_MAX_TURN_DEG = 45.0  # a shaft leaving a small filled head turns less than this within 1.2 head lengths
+
+
+def _turns_back(pts: np.ndarray, forward: np.ndarray, size: float) -> bool:
+    """Whether a chain leaving a free end (pts, from the end; forward: the direction of travel
+    into that end) turns by more than BARE_HEAD_MAX_TURN_DEG between 0.6 and 1.2 head
+    lengths (size, px) along: the barb of a V and the shaft it folds back into."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    k0, k1 = np.searchsorted(s, [0.6 * size, 1.2 * size])
+    if k1 >= len(pts) or k1 <= k0:
+        return False
+    away = _unit(pts[k1] - pts[k0])
+    return float(np.dot(away, -forward)) < math.cos(math.radians(BARE_HEAD_MAX_TURN_DEG))
 
 
 def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) -> np.ndarray:
@@ -1539,6 +1556,7 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 
 CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a corner head
+CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
 
 
 def _drop_apex_stubs(g: Graph) -> None:
@@ -1575,8 +1593,7 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     tip is the ink farthest ahead of the corner, less the pen's half-width.
     """
     hw = g.half_width
-    size = max(14.0, 8.4 * hw)  # the synthesiser's and a hand's typical head length for this pen
-    span = max(5.0, 3.0 * hw)
+    min_barb = 1.5 * hw + max(3.0, CORNER_MIN_BARB_SPAN * hw)  # the least distance of a corner from the free end, px
     head_nodes = {h.node for h in heads}
     taken = {h.edge for h in heads} | used | {i for i, e in enumerate(g.edges) if e.a in head_nodes or e.b in head_nodes}
     out = []
@@ -1584,45 +1601,55 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
         e = g.edges[i]
         if i in taken or e.a == e.b:
             continue
-        for end in (e.a, e.b):
-            if g.nodes[end].kind != "end":
-                continue
-            pts = e.from_node(end)
-            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-            skip = 1.5 * hw  # a thick corner's skeleton is rounded: measure the arms beyond it
-            ks = np.flatnonzero((s >= max(0.25 * size, skip + span)) & (s <= 1.6 * size)
-                                & (s <= s[-1] - max(2.0 * hw, 4.0)))
-            if len(ks) == 0:
-                continue
-            last = len(pts) - 1
-            ka0, ka1 = np.searchsorted(s, s[ks] - skip), np.searchsorted(s, s[ks] - skip - span)
-            kb0 = np.minimum(np.searchsorted(s, s[ks] + skip), last)
-            kb1 = np.minimum(np.searchsorted(s, s[ks] + skip + span), last)
-            kb0 = np.where(kb1 > kb0, kb0, ks)
-            back = pts[ka1] - pts[ka0]
-            ahead = pts[kb1] - pts[kb0]
-            back /= np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-9)
-            ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
-            cos_spread = np.sum(back * ahead, axis=1)  # barb and shaft both leave the apex backwards
-            j = int(np.argmax(cos_spread))
-            if cos_spread[j] < math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
-                continue
-            k = int(ks[j])
-            forward = -_unit(back[j] + ahead[j])
-            apex = pts[k]
-            reach = march_to_edge(comp, apex, forward, 6 * hw + 6)
-            other = g.other(i, end)
-            g.nodes.append(Node("junction", apex.copy()))
-            apex_node = len(g.nodes) - 1
-            barb, rest = (end, pts[:k + 1]), (other, pts[k:])
-            if g.nodes[other].kind == "end" and s[k] > s[-1] - s[k]:
-                barb, rest = rest, barb  # a one-edge arrow: the shorter side of the corner is the barb
-            g.edges[i] = Edge(barb[0], apex_node, barb[1] if barb[0] == end else barb[1][::-1])
-            g.edges.append(Edge(apex_node, rest[0], rest[1] if rest[0] == other else rest[1][::-1]))  # the shaft
-            used.add(i)
-            out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
-            break
+        ends = [n for n in (e.a, e.b) if g.nodes[n].kind == "end"]
+        found = next(((c, n) for n in ends for c in [_corner_on(g, e.from_node(n), min_barb)] if c is not None), None)
+        if found is None:
+            continue
+        (k, forward), end = found
+        pts = e.from_node(end)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        apex = pts[k]
+        reach = march_to_edge(comp, apex, forward, 6 * hw + 6)
+        other = g.other(i, end)
+        g.nodes.append(Node("junction", apex.copy()))
+        apex_node = len(g.nodes) - 1
+        barb, rest = (end, pts[:k + 1]), (other, pts[k:])
+        if g.nodes[other].kind == "end" and s[k] > s[-1] - s[k]:
+            barb, rest = rest, barb  # a one-edge arrow: the shorter side of the corner is the barb
+        g.edges[i] = Edge(barb[0], apex_node, barb[1] if barb[0] == end else barb[1][::-1])
+        g.edges.append(Edge(apex_node, rest[0], rest[1] if rest[0] == other else rest[1][::-1]))  # the shaft
+        used.add(i)
+        out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
     return out
+
+
+def _corner_on(g: Graph, pts: np.ndarray, min_barb: float) -> tuple[int, np.ndarray] | None:
+    """The sharpest corner (arms within CORNER_MAX_SPREAD_DEG) on a chain leaving a free end
+    (pts, from that end), at least min_barb px and at most 1.6 head lengths from it: (its
+    index in pts, the unit direction the V points in), or None. Each arm's direction is
+    measured beyond the rounded corner over up to 3 half-widths; a barb shorter than that,
+    from its free end on."""
+    hw = g.half_width
+    size = max(14.0, 8.4 * hw)  # the synthesiser's and a hand's typical head length for this pen
+    skip, span = 1.5 * hw, max(5.0, 3.0 * hw)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    ks = np.flatnonzero((s >= max(0.25 * size, min_barb)) & (s <= 1.6 * size) & (s <= s[-1] - max(2.0 * hw, 4.0)))
+    if len(ks) == 0:
+        return None
+    last = len(pts) - 1
+    ka0, ka1 = np.searchsorted(s, s[ks] - skip), np.searchsorted(s, np.maximum(s[ks] - skip - span, 0.0))
+    kb0 = np.minimum(np.searchsorted(s, s[ks] + skip), last)
+    kb1 = np.minimum(np.searchsorted(s, s[ks] + skip + span), last)
+    kb0 = np.where(kb1 > kb0, kb0, ks)
+    back = pts[ka1] - pts[ka0]
+    ahead = pts[kb1] - pts[kb0]
+    back /= np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-9)
+    ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
+    cos_spread = np.sum(back * ahead, axis=1)  # barb and shaft both leave the apex backwards
+    j = int(np.argmax(cos_spread))
+    if cos_spread[j] < math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
+        return None
+    return int(ks[j]), -_unit(back[j] + ahead[j])
 
 
 BARB_FOLDED_MIN_DEG = 50.0  # a lone barb this far from the shaft's way back pairs with a barb along the shaft

@@ -530,3 +530,21 @@ def test_short_arrow_read_as_one_blob_keeps_its_shaft() -> None:
     assert isinstance(arrow, Arrow)
     assert np.hypot(arrow.head[0] - 170, arrow.head[1] - 140) < 8.0
     assert np.hypot(arrow.tail[0] - 250, arrow.tail[1] - 150) < 8.0
+
+
+@pytest.mark.parametrize("barb_deg,barb,pen", [(242.0, 32.0, 8), (225.0, 24.0, 11), (242.0, 36.0, 11), (225.0, 32.0, 13)])
+def test_v_with_one_short_barb_folded_into_the_shaft_points_at_the_corner(barb_deg: float, barb: float, pen: int) -> None:
+    """A layer with a shaft ending in an open V whose other barb runs back along the shaft:
+    the wide corner at the barb's far end is no small filled head, and a barb only a few
+    pen widths long still makes a corner head at the tip."""
+    layer = np.zeros((260, 360, 4), np.uint8)
+    ink = (40, 200, 90, 255)
+    tip = np.array([167.0, 182.0])
+    cv2.polylines(layer, [np.array([[200, 40], [185, 100], [167, 182]], np.int32)], False, ink, pen)
+    a = np.radians(barb_deg)
+    end = tip + barb * np.array([np.cos(a), np.sin(a)])
+    cv2.line(layer, (167, 182), tuple(np.round(end).astype(int)), ink, pen)
+    (arrow,) = kp.extract(layer).steps[0].symbols
+    assert isinstance(arrow, Arrow)
+    assert np.hypot(*(np.array(arrow.head) - tip)) < 8.0
+    assert np.hypot(arrow.tail[0] - 200, arrow.tail[1] - 40) < 10.0
