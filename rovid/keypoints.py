@@ -1364,13 +1364,14 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int],
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 3 and node.kind == "junction":
-            head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc), on_circles)
+            # a side-joined V first: its skeleton also forks into three, but below the apex
+            head = _side_joined_v_head(g, comp, n, inc) if len(inc) == 3 else None
+            if head is None:
+                head = _v_head(g, comp, n, _without_apex_spurs(g, n, inc), on_circles)
             if head is None:
                 head = _small_filled_head(g, comp, n, inc)
             if head is None and len(inc) == 3:
                 head = _stub_head(g, comp, n, inc)
-            if head is None and len(inc) == 3:
-                head = _side_joined_v_head(g, comp, n, inc)
             if head is not None:
                 heads.append(head)
         elif (len(inc) == 2 and node.kind == "junction") or (len(inc) == 1 and node.kind != "blob"):

@@ -548,3 +548,19 @@ def test_v_with_one_short_barb_folded_into_the_shaft_points_at_the_corner(barb_d
     assert isinstance(arrow, Arrow)
     assert np.hypot(*(np.array(arrow.head) - tip)) < 8.0
     assert np.hypot(arrow.tail[0] - 200, arrow.tail[1] - 40) < 10.0
+
+
+# Benchmark cases (default backgrounds) of open V's whose shaft joins one barb below the
+# apex, read before as a V at that junction with the tip 17-26 px short of the apex.
+SIDE_JOINED_V_CASES = [(3, "loose", 51), (11, "loose", 8)]
+
+
+@pytest.mark.parametrize("seed,style,index", SIDE_JOINED_V_CASES)
+def test_side_joined_v_is_read_before_a_v_at_its_junction(bench_backgrounds, seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        if "head" in truth[i].points:
+            assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 8.0
