@@ -709,7 +709,10 @@ def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: flo
     if np.count_nonzero(centres) < 12:
         return comp
     pix = rgb.astype(np.float32)
-    ink = np.median(pix[centres], axis=0)
+    inner = pix[centres]
+    bright = inner[inner.max(axis=1) >= INK_MIN_PEAK_VALUE * 255]
+    # the speckle may hold most of the stroke centres: the ink is those as bright as ink is
+    ink = np.median(bright if len(bright) >= 12 else inner, axis=0)
     hi, lo = pix.max(axis=2), pix.min(axis=2)
     sat = (hi - lo) / np.maximum(hi, 1.0)
     ink_hi, ink_lo = float(ink.max()), float(ink.min())

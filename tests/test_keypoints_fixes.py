@@ -564,3 +564,19 @@ def test_side_joined_v_is_read_before_a_v_at_its_junction(bench_backgrounds, see
     for i, j in pairs:
         if "head" in truth[i].points:
             assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 8.0
+
+
+# Benchmark cases of ink and same-hue objects that failed before:
+# - a blue stroke whose tail dot lies on a dark blue ellipse: the ellipse's speckle held
+#   most of the stroke centres, so it passed for the ink's colour and stayed (4 g 44).
+SAME_HUE_CASES = [(4, "geometric", 44)]
+
+
+@pytest.mark.parametrize("seed,style,index", SAME_HUE_CASES)
+def test_former_same_hue_object_failures_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
+                                                                index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
