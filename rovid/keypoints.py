@@ -1807,6 +1807,8 @@ def _is_round(blob: np.ndarray) -> bool:
 HEAD_MIN_TRIANGLE_FILL = 0.6  # a convex thick end filling this little of its enclosing triangle scores lowest
 HEAD_MIN_ASPECT = 0.5  # a filled head's width across the shaft, at least this fraction of its length
 THICK_STROKE_SCORE = 0.4  # the score factor of a filled "head" narrower than that
+HEAD_MAX_AREA = 2.5  # a thick end of more than this many squared head lengths (max(14, 8.4 half-widths) px) ...
+OBJECT_MAX_SHAFT = 2.0  # ... whose "shaft" is shorter than this many head lengths is an object (a strip of its edge)
 
 
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
@@ -1819,6 +1821,9 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
         return None  # a tail dot or a thick tail ring, not a head
+    size = max(14.0, 8.4 * g.half_width)
+    if len(shape) > HEAD_MAX_AREA * size ** 2 and g.edges[edge].length < OBJECT_MAX_SHAFT * size:
+        return None  # the face of a bright object of the ink's hue, a thin edge of it the "shaft"
     hull = cv2.convexHull(shape.astype(np.float32))
     solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
     pointed = float(np.clip((0.75 - _roundness(shape)) / 0.25, 0.2, 1.0))  # a roundish dot scores low

@@ -568,8 +568,11 @@ def test_side_joined_v_is_read_before_a_v_at_its_junction(bench_backgrounds, see
 
 # Benchmark cases of ink and same-hue objects that failed before:
 # - a blue stroke whose tail dot lies on a dark blue ellipse: the ellipse's speckle held
-#   most of the stroke centres, so it passed for the ink's colour and stayed (4 g 44).
-SAME_HUE_CASES = [(4, "geometric", 44)]
+#   most of the stroke centres, so it passed for the ink's colour and stayed (4 g 44);
+# - the bright top face of a blue block in a sim render, with a thin strip of its side as
+#   the "shaft", read as a filled head far bigger than a head of that pen (3 g 28, 5 l 58,
+#   11 l 28).
+SAME_HUE_CASES = [(4, "geometric", 44), (3, "geometric", 28), (5, "loose", 58), (11, "loose", 28)]
 
 
 @pytest.mark.parametrize("seed,style,index", SAME_HUE_CASES)
