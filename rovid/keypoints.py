@@ -1149,13 +1149,15 @@ class _Loop:
 
 
 def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig,
-                    rgb: np.ndarray | None = None, others: np.ndarray | None = None) -> _Parts:
+                    rgb: np.ndarray | None = None, others: np.ndarray | None = None,
+                    entry: PaletteEntry | None = None) -> _Parts:
     """Arrows, circles and leftovers of one ink component (crop with a zero border, offset = crop origin).
 
     rgb is the camera frame under the crop (same shape), for raster input only: objects of
     the ink's hue merged with the strokes are then split off by colour, and what is left is
     dropped when it is only another colour's fringe (others: the other colours' ink masks,
-    same crop). Exact input (a layer or vector strokes) holds nothing but ink.
+    same crop; entry: the colour whose mask the component is from). Exact input (a layer or
+    vector strokes) holds nothing but ink.
     """
     dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
     hw = stroke_half_width(comp, dt)
@@ -1170,7 +1172,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # an object of the ink's hue, not a drawn stroke
     if rgb is not None and not _vivid(comp, rgb, dt, hw):
         return parts  # the rim or shadow of a dull object of the ink's hue
-    if rgb is not None and others is not None and _is_fringe(comp, others, rgb):
+    if rgb is not None and others is not None and _is_fringe(comp, others, rgb, config.palette, entry):
         return parts  # another colour's ink blended with a background of this hue
     if rgb is not None and hw <= EDGE_BLEND_MAX_HW and _is_edge_blend(comp, rgb):
         return parts  # the anti-aliased edge between two background colours (red on white reads pink)
@@ -2031,11 +2033,14 @@ FRINGE_MIN_FRACTION = 0.75  # ... and how much of it
 FRINGE_CHROMA_MARGIN = 20.0  # ... while duller (8-bit chroma) than that ink
 
 
-def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
+def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: Palette | None = None,
+               own: PaletteEntry | None = None) -> bool:
     """Whether a component hugs another colour's ink along most of its pixels and is duller
-    than it: the blend of that ink with a background of this colour's hue (a green ring's
-    rim over a dark blue object reads as cyan), not a stroke of its own. comp, others (the
-    other colours' masks) and rgb are the same crop."""
+    than it, or is of that colour itself (the palette classifies the median of its stroke
+    centres as a colour other than own, the mask's): the blend of that ink with a background
+    of this colour's hue (a green ring's rim over a dark blue object, or a thin green stroke
+    over a pale blue one, reads as cyan), not a stroke of its own. comp, others (the other
+    colours' masks) and rgb are the same crop."""
     if not cv2.countNonZero(others):
         return False
     k = 2 * FRINGE_REACH_PX + 1
@@ -2046,7 +2051,14 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
     hugged = (others & cv2.dilate(comp, kernel)) > 0
     pix = rgb.astype(np.int16)
     chroma = pix.max(axis=2) - pix.min(axis=2)
-    return float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN
+    if float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN:
+        return True
+    if palette is None or own is None:
+        return False
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    centres = dt >= stroke_half_width(comp, dt)  # the least blended pixels
+    seen = palette.classify_rgb(tuple(int(c) for c in np.median(rgb[centres], axis=0)))
+    return seen is not None and seen.name != own.name
 
 
 # A thin pen's stroke in a JPEG frame breaks where its blend with the background leaves the
@@ -2213,7 +2225,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
             continue
         crop = None if rgb is None else cv2.copyMakeBorder(rgb[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
         near = None if others is None else cv2.copyMakeBorder(others[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
-        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near)
+        parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near, entry)
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
         arrows += parts.arrows

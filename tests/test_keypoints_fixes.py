@@ -571,8 +571,11 @@ def test_side_joined_v_is_read_before_a_v_at_its_junction(bench_backgrounds, see
 #   most of the stroke centres, so it passed for the ink's colour and stayed (4 g 44);
 # - the bright top face of a blue block in a sim render, with a thin strip of its side as
 #   the "shaft", read as a filled head far bigger than a head of that pen (3 g 28, 5 l 58,
-#   11 l 28).
-SAME_HUE_CASES = [(4, "geometric", 44), (3, "geometric", 28), (5, "loose", 58), (11, "loose", 28)]
+#   11 l 28);
+# - a thin green arrow's tail ring over a pale blue disc: its blend reads blue, though its
+#   stroke centres are green (10 g 23).
+SAME_HUE_CASES = [(4, "geometric", 44), (3, "geometric", 28), (5, "loose", 58), (11, "loose", 28),
+                  (10, "geometric", 23)]
 
 
 @pytest.mark.parametrize("seed,style,index", SAME_HUE_CASES)
