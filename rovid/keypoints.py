@@ -632,7 +632,7 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
     return max(1.0, hist.argmax() / 2.0 - 0.5)
 
 
-INK_OBJECT_RGB_DISTANCE = 55.0  # thin and thick parts further apart than this in RGB are ink and an object
+INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
 
 
 def _dilate_near(mask: np.ndarray, k: int) -> np.ndarray:
@@ -668,7 +668,7 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     obj = np.median(rgb[core > 0], axis=0).astype(np.float32)  # (medians of 8-bit levels are exact in float32)
     ink = np.median(rgb[thin], axis=0).astype(np.float32) if np.count_nonzero(thin) >= 12 else obj
     n_core = cv2.countNonZero(core)
-    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE and n_core >= max(150, 0.1 * cv2.countNonZero(comp)):
+    if not _apart(obj, ink) and n_core >= max(150, 0.1 * cv2.countNonZero(comp)):
         # a bulky core (an object, not a head) whose thin parts may be its own edges and
         # corners: take the ink's colour from the most vivid (highest-chroma) tenth of the
         # component's inner pixels instead
@@ -679,12 +679,11 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
             top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
             ink = np.median(inner[chroma >= top], axis=0).astype(np.float32)
         bright = inner[hi >= INK_MIN_PEAK_VALUE * 255]
-        if (float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE and float(obj.max()) < INK_MIN_PEAK_VALUE * 255
-                and len(bright) >= 12):
+        if not _apart(obj, ink) and float(obj.max()) < INK_MIN_PEAK_VALUE * 255 and len(bright) >= 12:
             # a dull object far bigger than the strokes on it (fewer than a tenth of its
             # pixels): the ink is what is as bright as ink is (see _vivid)
             ink = np.median(bright, axis=0).astype(np.float32)
-    if float(np.linalg.norm(ink - obj)) < INK_OBJECT_RGB_DISTANCE or not _duller(obj, ink):
+    if not _apart(obj, ink):
         return comp
     pix = [rgb[..., c].astype(np.float32) for c in range(3)]
     closer = sum((p - i) ** 2 for p, i in zip(pix, ink)) < sum((p - o) ** 2 for p, o in zip(pix, obj))
@@ -693,6 +692,7 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
 
 
 SPECKLE_MIN_HW = 1.5  # pens at least this wide (half-width, px) have stroke centres of (near) pure ink
+SPECKLE_RGB_DISTANCE = 55.0  # an object's speckle lies further than this (RGB) from the ink's colour
 
 
 def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, min_area: int) -> np.ndarray:
@@ -701,7 +701,7 @@ def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: flo
 
     An object near the palette's saturation and value floors passes them only here and
     there: its pixels cling to the stroke as ragged spurs that split the skeleton. They are
-    far (INK_OBJECT_RGB_DISTANCE) from the colour of the stroke centres (pure ink for pens
+    far (SPECKLE_RGB_DISTANCE) from the colour of the stroke centres (pure ink for pens
     of SPECKLE_MIN_HW and up) and duller; such pixels go unless they touch ink-coloured ones
     (the anti-aliased edge), and so do pieces smaller than min_area left over.
     """
@@ -717,7 +717,7 @@ def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: flo
     sat = (hi - lo) / np.maximum(hi, 1.0)
     ink_hi, ink_lo = float(ink.max()), float(ink.min())
     dull = (hi < ink_hi - 25.0) | (sat < (ink_hi - ink_lo) / max(ink_hi, 1.0) - 0.15)
-    far = np.sum((pix - ink) ** 2, axis=2) > INK_OBJECT_RGB_DISTANCE ** 2
+    far = np.sum((pix - ink) ** 2, axis=2) > SPECKLE_RGB_DISTANCE ** 2
     odd = ((comp > 0) & far & dull).view(np.uint8)
     if cv2.countNonZero(odd) < min_area:
         return comp
@@ -746,6 +746,12 @@ def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float) -> bool
     value = rgb.reshape(-1, 3)[centres].max(axis=1)
     k = int(0.9 * (len(value) - 1))
     return float(np.partition(value, k)[k]) >= INK_MIN_PEAK_VALUE * 255
+
+
+def _apart(obj: np.ndarray, ink: np.ndarray) -> bool:
+    """Whether two RGB colours (8-bit levels) are an object's and the ink's: far apart
+    (INK_OBJECT_RGB_DISTANCE) and the object's the duller."""
+    return float(np.linalg.norm(ink - obj)) >= INK_OBJECT_RGB_DISTANCE and _duller(obj, ink)
 
 
 def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:

@@ -573,9 +573,11 @@ def test_side_joined_v_is_read_before_a_v_at_its_junction(bench_backgrounds, see
 #   the "shaft", read as a filled head far bigger than a head of that pen (3 g 28, 5 l 58,
 #   11 l 28);
 # - a thin green arrow's tail ring over a pale blue disc: its blend reads blue, though its
-#   stroke centres are green (10 g 23).
+#   stroke centres are green (10 g 23);
+# - a green block's face touching a green circle, and a blue arrow on a large blue block,
+#   their colours 54-55 apart in RGB: they were not split off (11 g 43, 11 g 53).
 SAME_HUE_CASES = [(4, "geometric", 44), (3, "geometric", 28), (5, "loose", 58), (11, "loose", 28),
-                  (10, "geometric", 23)]
+                  (10, "geometric", 23), (11, "geometric", 43), (11, "geometric", 53)]
 
 
 @pytest.mark.parametrize("seed,style,index", SAME_HUE_CASES)
