@@ -1817,6 +1817,7 @@ HEAD_MIN_ASPECT = 0.5  # a filled head's width across the shaft, at least this f
 THICK_STROKE_SCORE = 0.4  # the score factor of a filled "head" narrower than that
 HEAD_MAX_AREA = 2.5  # a thick end of more than this many squared head lengths (max(14, 8.4 half-widths) px) ...
 OBJECT_MAX_SHAFT = 2.0  # ... whose "shaft" is shorter than this many head lengths is an object (a strip of its edge)
+OBJECT_TAIL_CONFIDENCE = 0.5  # a tail at the centre of a thick part that large (an object, not a dot) is a guess
 
 
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
@@ -1973,7 +1974,9 @@ def _tail_point(g: Graph, comp: np.ndarray, n: int, pts: np.ndarray, loop: _Loop
     if loop is not None:
         return (loop.fit.center.copy(), 1.0) if loop.ring else (node.xy.copy(), 1.0)
     if node.kind == "blob":
-        return _blob_shape(g, comp, n).mean(axis=0), 1.0
+        shape = _blob_shape(g, comp, n)
+        large = len(shape) > HEAD_MAX_AREA * max(14.0, 8.4 * g.half_width) ** 2
+        return shape.mean(axis=0), OBJECT_TAIL_CONFIDENCE if large else 1.0
     back = _unit(pts[0] - pts[min(len(pts) - 1, max(2, int(3 * g.half_width)))])
     reach = march_to_edge(comp, node.xy, back, 3 * g.half_width + 4)
     return node.xy + back * max(0.0, reach - g.half_width), 0.9

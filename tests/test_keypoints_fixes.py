@@ -588,3 +588,15 @@ def test_former_same_hue_object_failures_now_match_every_symbol(bench_background
     truth, pred = _items(sk.truth), _items(ins)
     assert len(_match(truth, pred)) == len(truth) == len(pred)
     assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+
+
+def test_an_arrow_from_the_centre_of_an_object_sized_blob_is_unsure(bench_backgrounds) -> None:
+    """5 loose 31: a corner of a sim render's blue block's side, traced to the block's bright
+    face as its "tail": the tail is a guess, the arrow ranks below the drawn ones."""
+    sk = make_case(31, Style.LOOSE, bench_backgrounds, 5)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    matched = {j for _, j in _match(truth, pred)}
+    assert len(matched) == len(truth)
+    surest_false = max(p.confidence for j, p in enumerate(pred) if j not in matched)
+    assert surest_false < min(pred[j].confidence for j in matched)
