@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from rovid import head_tips
 from rovid.instruction import (
     DEFAULT_PALETTE,
     Arrow,
@@ -1813,6 +1814,7 @@ def _is_round(blob: np.ndarray) -> bool:
 
 
 HEAD_MIN_TRIANGLE_FILL = 0.6  # a convex thick end filling this little of its enclosing triangle scores lowest
+FILLED_HEAD_MIN_FILL = 0.82  # ... and this much is a filled triangle, whose tip head_tips picks
 HEAD_MIN_ASPECT = 0.5  # a filled head's width across the shaft, at least this fraction of its length
 THICK_STROKE_SCORE = 0.4  # the score factor of a filled "head" narrower than that
 HEAD_MAX_AREA = 2.5  # a thick end of more than this many squared head lengths (max(14, 8.4 half-widths) px) ...
@@ -1823,9 +1825,11 @@ OBJECT_TAIL_CONFIDENCE = 0.5  # a tail at the centre of a thick part that large 
 def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     """A thick end that is not round: a filled triangle, or a small V closed up by a wide pen.
 
-    The tip of a convex (filled) head is the corner of its enclosing triangle farthest along
-    the shaft's direction of travel; of a concave one, the ink farthest forward, less the
-    pen's half-width.
+    The tip of a convex head that fills its enclosing triangle (a filled triangle) is the
+    corner head_tips.tip_corner scores best (far from where the shaft joins, and where a
+    shaft curving on as it came would arrive); of one filling it less, the corner farthest
+    along the shaft's direction of travel; of a concave one, the ink farthest forward, less
+    the pen's half-width.
     """
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
@@ -1845,7 +1849,10 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         # a thick stretch of shaft that makes it long rather than round, does not (a disc: 0.6)
         triangular = float(np.clip((len(shape) / max(float(tri_area), 1.0) - HEAD_MIN_TRIANGLE_FILL) / 0.2, 0.2, 1.0))
         forward = -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width))
-        tip = _triangle_tip(verts, attach, forward)
+        if len(shape) >= FILLED_HEAD_MIN_FILL * float(tri_area):
+            tip = verts[head_tips.tip_corner(verts, shaft)]
+        else:  # a small V closed up by a wide pen: the shaft may join it at the tip
+            tip = _triangle_tip(verts, attach, forward)
         # a filled head is about as wide across the shaft as it is long; a stretch of stroke
         # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
         along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import rovid.keypoints as kp
+from rovid import head_tips
 from rovid.instruction import Arrow, Circle, ImageFormatError, KeypointError
 from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, draw_sketch
@@ -600,3 +601,61 @@ def test_an_arrow_from_the_centre_of_an_object_sized_blob_is_unsure(bench_backgr
     assert len(matched) == len(truth)
     surest_false = max(p.confidence for j, p in enumerate(pred) if j not in matched)
     assert surest_false < min(pred[j].confidence for j in matched)
+
+
+def _arc_into(corner: np.ndarray, axis: np.ndarray, join: np.ndarray, n: int = 40) -> np.ndarray:
+    """Skeleton points (px) of a shaft along the circle that arrives at corner heading along
+    axis and passes through join: join first, then back along the circle for 1 radian."""
+    normal = np.array([-axis[1], axis[0]])
+    d = join - corner
+    r = float(d @ d) / (2.0 * float(d @ normal))  # signed: the centre is corner + r * normal
+    centre = corner + r * normal
+    at_corner, at_join = (np.arctan2(p[1] - centre[1], p[0] - centre[0]) for p in (corner, join))
+    back = np.sign(np.angle(np.exp(1j * (at_join - at_corner))))
+    angles = at_join + back * np.linspace(0.0, 1.0, n)
+    return centre + abs(r) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def test_filled_head_tip_follows_a_shaft_bent_into_it() -> None:
+    """A shaft bent sharply just before a nearly equilateral filled head joins it at a base
+    corner, the other two corners equally far from the join: the tip is the corner that a
+    shaft curving on as it came arrives at, heading along that corner's axis."""
+    verts = np.array([[0.0, 0.0], [60.0, 0.0], [30.0, 52.0]])  # about equilateral, side 60 px
+    join = verts[1] + np.array([-5.0, 3.0])  # just inside the corner at (60, 0)
+    for tip in (0, 2):
+        axis = verts[tip] - (verts[(tip + 1) % 3] + verts[(tip + 2) % 3]) / 2
+        shaft = _arc_into(verts[tip], axis / np.linalg.norm(axis), join)
+        assert np.hypot(*(shaft[0] - join)) < 1e-6
+        assert head_tips.tip_corner(verts, shaft) == tip
+    # a straight shaft joining the middle of the base: the tip is the opposite corner
+    shaft = np.stack([np.full(30, 30.0), np.linspace(3.0, -60.0, 30)], axis=1)
+    assert head_tips.tip_corner(verts, shaft) == 2
+
+
+# Geometric benchmark cases (default backgrounds) whose short shaft bends sharply into a nearly
+# equilateral filled head: the tip was put on a barb.
+BENT_INTO_HEAD_CASES = [(0, "geometric", 49), (2, "geometric", 25), (9, "geometric", 19)]
+
+
+@pytest.mark.parametrize("seed,style,index", BENT_INTO_HEAD_CASES)
+def test_shaft_bent_into_a_filled_head_keeps_its_tip(seed: int, style: str, index: int) -> None:
+    sources, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(index, Style(style), sources, seed)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 10.0
+
+
+def test_stored_tip_coefficients_pick_the_tip_of_held_out_synthetic_heads() -> None:
+    """The stored corner scorer, on filled heads of sketches drawn with seeds it was not fitted
+    on, and coefficients retrained on a small batch, both pick the true tip nearly always."""
+    X, y = head_tips.harvest(range(100900, 100903), 30)
+    assert len(y) >= 60
+    stored = head_tips.accuracy(X, y)
+    assert stored >= 0.95
+    retrained = head_tips.retrain(range(100950, 100952), 30)
+    assert head_tips.accuracy(X, y, retrained) >= stored - 0.03
