@@ -23,9 +23,7 @@ uses; retrain() redoes that, deterministically. Pixels throughout.
 from __future__ import annotations
 
 import math
-import sys
 from typing import Iterable
-from unittest import mock
 
 import numpy as np
 
@@ -86,6 +84,9 @@ def harvest(seeds: Iterable[int], cases: int) -> tuple[np.ndarray, np.ndarray]:
     sketches per seed (on procedural backgrounds); a triangle with no true tip near a corner
     (a tail dot read as a head) is left out. The pipeline runs as it is, with tip_corner and
     parse_component wrapped to note each triangle and the crop it lies in."""
+    import sys
+    from unittest import mock
+
     import rovid.keypoints as kp
     from rovid.instruction import KeypointError
     from rovid.keypoints_bench import _items, make_case
