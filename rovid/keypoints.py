@@ -1325,7 +1325,10 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
         if len(pts) < 8 or not _could_be_loop(pts, arc):
             continue
         fit = fit_ellipse(pts)
-        if fit is None or fit.coverage_deg < config.min_circle_coverage_deg or fit.residual > 0.13:
+        if fit is None or fit.residual > 0.13:
+            continue
+        slack = BLOB_RING_COVERAGE_SLACK_DEG if fit.radius < ring_max and _closes_on_blob(g, edges) else 0.0
+        if fit.coverage_deg < config.min_circle_coverage_deg - slack:
             continue
         if fit.radius < max(3.0, 1.5 * g.half_width):
             continue
@@ -1339,6 +1342,19 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
         nodes = {g.edges[i].a for i in edges} | {g.edges[i].b for i in edges}
         loops.append(_Loop(fit, edges, nodes, fit.radius < ring_max))
     return loops
+
+
+# A tail ring whose skeleton closes on a thick node (where the shaft and a barb run into it)
+# loses the node's stretch of rim to the blob: it may sweep this many degrees less.
+BLOB_RING_COVERAGE_SLACK_DEG = 40.0
+
+
+def _closes_on_blob(g: Graph, edges: set[int]) -> bool:
+    """Whether the candidate is one edge leaving a blob node and coming back to it."""
+    if len(edges) != 1:
+        return False
+    e = g.edges[next(iter(edges))]
+    return e.a == e.b and g.nodes[e.a].kind == "blob"
 
 
 def _could_be_loop(pts: np.ndarray, arc: float) -> bool:

@@ -659,3 +659,17 @@ def test_stored_tip_coefficients_pick_the_tip_of_held_out_synthetic_heads() -> N
     assert stored >= 0.95
     retrained = head_tips.retrain(range(100950, 100952), 30)
     assert head_tips.accuracy(X, y, retrained) >= stored - 0.03
+
+
+def test_tail_ring_closing_on_a_thick_node_is_a_ring() -> None:
+    """Loose seed 11 case 57: the shaft and a barb run into the tail ring's rim at one thick
+    node; the ring's own edge sweeps only 280 degrees, and the tail was put 55 px down the shaft."""
+    sources, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(57, Style.LOOSE, sources, 11)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        assert np.hypot(*(pred[j].points["tail"] - truth[i].points["tail"])) < 8.0
