@@ -1843,9 +1843,9 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
 
     The tip of a convex head that fills its enclosing triangle (a filled triangle) is the
     corner head_tips.tip_corner scores best (far from where the shaft joins, and where a
-    shaft curving on as it came would arrive); of one filling it less, the corner farthest
-    along the shaft's direction of travel; of a concave one, the ink farthest forward, less
-    the pen's half-width.
+    shaft curving on as it came would arrive); of one filling it less, the ink nearest the
+    corner farthest along the shaft's direction of travel; of a concave one, the ink farthest
+    forward, less the pen's half-width.
     """
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
@@ -1868,7 +1868,10 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         if len(shape) >= FILLED_HEAD_MIN_FILL * float(tri_area):
             tip = verts[head_tips.tip_corner(verts, shaft)]
         else:  # a small V closed up by a wide pen: the shaft may join it at the tip
-            tip = _triangle_tip(verts, attach, forward)
+            corner = _triangle_tip(verts, attach, forward)
+            # the enclosing triangle of a shape this far from a triangle (a thick stretch of shaft
+            # in it) reaches out past the ink: the tip is the ink nearest its corner
+            tip = shape[int(np.argmin(np.linalg.norm(shape - corner, axis=1)))].astype(np.float64)
         # a filled head is about as wide across the shaft as it is long; a stretch of stroke
         # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
         along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))

@@ -673,3 +673,18 @@ def test_tail_ring_closing_on_a_thick_node_is_a_ring() -> None:
     assert len(pairs) == len(truth) == len(pred)
     for i, j in pairs:
         assert np.hypot(*(pred[j].points["tail"] - truth[i].points["tail"])) < 8.0
+
+
+def test_tip_of_a_filled_head_with_a_thick_shaft_stretch_is_on_the_ink() -> None:
+    """Geometric seed 5 case 14: a curved shaft's thick stretch makes the head fill too little
+    of its enclosing triangle, whose corner then lay 17 px out past the head's real tip."""
+    sources, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(14, Style.GEOMETRIC, sources, 5)
+    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        if "head" in truth[i].points:
+            assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 5.0
