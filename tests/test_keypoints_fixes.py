@@ -498,11 +498,7 @@ ROTATION_BARB_CASES = [(3, "loose", 2), (9, "loose", 15), (11, "loose", 42)]
 @pytest.mark.parametrize("seed,style,index", ROTATION_BARB_CASES)
 def test_former_rotation_barb_failures_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
                                                               index: int) -> None:
-    sk = make_case(index, Style(style), bench_backgrounds, seed)
-    ins = kp.extract(sk.image)
-    truth, pred = _items(sk.truth), _items(ins)
-    assert len(_match(truth, pred)) == len(truth) == len(pred)
-    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+    test_former_sim_render_benchmark_failures_now_match_every_symbol(bench_backgrounds, seed, style, index)
 
 
 @pytest.mark.parametrize("pen,length,warned", [(3, 60, True), (2, 40, True), (3, 30, False), (12, 60, False)])
@@ -584,11 +580,7 @@ SAME_HUE_CASES = [(4, "geometric", 44), (3, "geometric", 28), (5, "loose", 58), 
 @pytest.mark.parametrize("seed,style,index", SAME_HUE_CASES)
 def test_former_same_hue_object_failures_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
                                                                 index: int) -> None:
-    sk = make_case(index, Style(style), bench_backgrounds, seed)
-    ins = kp.extract(sk.image)
-    truth, pred = _items(sk.truth), _items(ins)
-    assert len(_match(truth, pred)) == len(truth) == len(pred)
-    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps]
+    test_former_sim_render_benchmark_failures_now_match_every_symbol(bench_backgrounds, seed, style, index)
 
 
 def test_an_arrow_from_the_centre_of_an_object_sized_blob_is_unsure(bench_backgrounds) -> None:
