@@ -2103,7 +2103,8 @@ BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2
 BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
 BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
-BRIDGE_MIN_SKELETON_PX = 5  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
+# a 2 px pen over wood breaks into dashes with 3-4 px of skeleton, which must still carry the bridge
+BRIDGE_MIN_SKELETON_PX = 3  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
 BRIDGE_MAX_PIECES = 3  # a gap is crossed by at most this many fragments
 

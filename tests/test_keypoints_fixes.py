@@ -680,3 +680,20 @@ def test_tip_of_a_filled_head_with_a_thick_shaft_stretch_is_on_the_ink() -> None
     for i, j in pairs:
         if "head" in truth[i].points:
             assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 5.0
+
+
+def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail() -> None:
+    """Loose seed 6 case 18: a 2 px pen over wood breaks into dashes of 3-4 px skeleton, too
+    short to carry a bridge; the arrow's tail was put halfway up the shaft and the rest of
+    the shaft was warned about as headless."""
+    sources, note = default_backgrounds()
+    if "real_scenes" not in note:
+        pytest.skip("../shared/real_scenes is not there")
+    sk = make_case(18, Style.LOOSE, sources, 6)
+    ins = kp.extract(sk.image)
+    truth, pred = _items(sk.truth), _items(ins)
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    for i, j in pairs:
+        assert np.hypot(*(pred[j].points["tail"] - truth[i].points["tail"])) < 8.0
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
