@@ -12,9 +12,9 @@ import pytest
 
 import rovid.keypoints as kp
 from rovid import head_tips
-from rovid.instruction import Arrow, Circle, ImageFormatError, KeypointError
+from rovid.instruction import Arrow, Circle, ImageFormatError, Instruction, KeypointError
 from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
-from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, draw_sketch
+from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
 
 GREEN_BOX = (51, 179, 64)  # a SIMPLER-style green box, inside the green ink's hue family
 
@@ -404,6 +404,15 @@ def bench_backgrounds():
     return sources
 
 
+def _all_matched(sk: SynthSketch, ins: Instruction) -> list[tuple]:
+    """Every true symbol of sk matched one to one by a symbol of ins (nothing missed, nothing
+    extra): (truth item, predicted item) pairs."""
+    truth, pred = _items(sk.truth), _items(ins)
+    pairs = _match(truth, pred)
+    assert len(pairs) == len(truth) == len(pred)
+    return [(truth[i], pred[j]) for i, j in pairs]
+
+
 # Benchmark cases (default backgrounds, sim renders among them) that failed before:
 # - a saturated blue block in a sim render whose skeleton, with a leg or a corner as a small
 #   "filled head", read as an arrow: its shaft ran through ink far wider than the pen;
@@ -630,16 +639,10 @@ BENT_INTO_HEAD_CASES = [(0, "geometric", 49), (2, "geometric", 25), (9, "geometr
 
 
 @pytest.mark.parametrize("seed,style,index", BENT_INTO_HEAD_CASES)
-def test_shaft_bent_into_a_filled_head_keeps_its_tip(seed: int, style: str, index: int) -> None:
-    sources, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
-    sk = make_case(index, Style(style), sources, seed)
-    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
-    pairs = _match(truth, pred)
-    assert len(pairs) == len(truth) == len(pred)
-    for i, j in pairs:
-        assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 10.0
+def test_shaft_bent_into_a_filled_head_keeps_its_tip(bench_backgrounds, seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        assert np.hypot(*(p.points["head"] - t.points["head"])) < 10.0
 
 
 def test_stored_tip_coefficients_pick_the_tip_of_held_out_synthetic_heads() -> None:
@@ -653,47 +656,29 @@ def test_stored_tip_coefficients_pick_the_tip_of_held_out_synthetic_heads() -> N
     assert head_tips.accuracy(X, y, retrained) >= stored - 0.03
 
 
-def test_tail_ring_closing_on_a_thick_node_is_a_ring() -> None:
+def test_tail_ring_closing_on_a_thick_node_is_a_ring(bench_backgrounds) -> None:
     """Loose seed 11 case 57: the shaft and a barb run into the tail ring's rim at one thick
     node; the ring's own edge sweeps only 280 degrees, and the tail was put 55 px down the shaft."""
-    sources, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
-    sk = make_case(57, Style.LOOSE, sources, 11)
-    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
-    pairs = _match(truth, pred)
-    assert len(pairs) == len(truth) == len(pred)
-    for i, j in pairs:
-        assert np.hypot(*(pred[j].points["tail"] - truth[i].points["tail"])) < 8.0
+    sk = make_case(57, Style.LOOSE, bench_backgrounds, 11)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
 
 
-def test_tip_of_a_filled_head_with_a_thick_shaft_stretch_is_on_the_ink() -> None:
+def test_tip_of_a_filled_head_with_a_thick_shaft_stretch_is_on_the_ink(bench_backgrounds) -> None:
     """Geometric seed 5 case 14: a curved shaft's thick stretch makes the head fill too little
     of its enclosing triangle, whose corner then lay 17 px out past the head's real tip."""
-    sources, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
-    sk = make_case(14, Style.GEOMETRIC, sources, 5)
-    truth, pred = _items(sk.truth), _items(kp.extract(sk.image))
-    pairs = _match(truth, pred)
-    assert len(pairs) == len(truth) == len(pred)
-    for i, j in pairs:
-        if "head" in truth[i].points:
-            assert np.hypot(*(pred[j].points["head"] - truth[i].points["head"])) < 5.0
+    sk = make_case(14, Style.GEOMETRIC, bench_backgrounds, 5)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        if "head" in t.points:
+            assert np.hypot(*(p.points["head"] - t.points["head"])) < 5.0
 
 
-def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail() -> None:
+def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail(bench_backgrounds) -> None:
     """Loose seed 6 case 18: a 2 px pen over wood breaks into dashes of 3-4 px skeleton, too
     short to carry a bridge; the arrow's tail was put halfway up the shaft and the rest of
     the shaft was warned about as headless."""
-    sources, note = default_backgrounds()
-    if "real_scenes" not in note:
-        pytest.skip("../shared/real_scenes is not there")
-    sk = make_case(18, Style.LOOSE, sources, 6)
+    sk = make_case(18, Style.LOOSE, bench_backgrounds, 6)
     ins = kp.extract(sk.image)
-    truth, pred = _items(sk.truth), _items(ins)
-    pairs = _match(truth, pred)
-    assert len(pairs) == len(truth) == len(pred)
-    for i, j in pairs:
-        assert np.hypot(*(pred[j].points["tail"] - truth[i].points["tail"])) < 8.0
+    for t, p in _all_matched(sk, ins):
+        assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
