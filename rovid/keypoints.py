@@ -24,7 +24,7 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from rovid import head_tips
+from rovid import head_tips, ink_check
 from rovid.instruction import (
     DEFAULT_PALETTE,
     Arrow,
@@ -1136,6 +1136,8 @@ class _Parts:
     leftovers: list[np.ndarray] = field(default_factory=list)  # stroke points nobody claimed
     warnings: list[KeypointWarning] = field(default_factory=list)
     half_width: float = 1.0  # of the component's strokes, px
+    cues: np.ndarray | None = None  # a frame's component: its ink_check.component_cues
+    path_cues: list[np.ndarray] = field(default_factory=list)  # ... and ink_check.path_cues, per arrow then circle
 
 
 @dataclass
@@ -1193,6 +1195,12 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
             if _troubles(alt, config) < _troubles(parts, config):
                 parts = alt
                 parts.half_width = hw
+    sure = [a.confidence for a, _ in parts.arrows] + [c.confidence for c in parts.circles]
+    if rgb is not None and entry is not None and sure and min(sure) < ink_check.CHECK_BELOW_CONFIDENCE:
+        parts.cues = ink_check.component_cues(comp, rgb, dt, hw, others)
+        paths = [pts - offset for _, pts in parts.arrows]
+        paths += [ink_check.rim_points(np.asarray(c.center) - offset, c.radius) for c in parts.circles]
+        parts.path_cues = [ink_check.path_cues(rgb, comp, dt, hw, pts, entry.references) for pts in paths]
     return parts
 
 
@@ -2250,6 +2258,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     warnings: list[KeypointWarning] = []
     found: list = []  # the mask's contours, for ink_components when bridging leaves it as it is
     shortest: dict[int, float] = {}  # per arrow (by id), the least length of a drawn one (raster input)
+    cues: dict[int, np.ndarray] = {}  # per arrow (by id) and circle (by index), ink_check's cues (raster input)
     if rgb is not None:
         bridged = bridge_gaps(mask, others, config.digit_max_size_px, found)
         if bridged is not mask:
@@ -2264,6 +2273,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near, entry)
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
+        if parts.cues is not None:
+            cues.update(_symbol_cues(parts, len(circles)))
         arrows += parts.arrows
         if rgb is not None:
             shortest.update({id(a): max(14.0, 8.4 * parts.half_width) for a, _ in parts.arrows})
@@ -2277,6 +2288,9 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         # max(14, 8.4 half-widths) long, and a hand's shaft is longer still
         length = {id(a): float(np.hypot(*np.diff(path, axis=0).T).sum()) for a, path in arrows}
         symbols = [sym for sym in symbols if not isinstance(sym, Arrow) or length[id(sym)] >= shortest[id(sym)]]
+    if cues:
+        keys = [id(sym) if isinstance(sym, Arrow) else k for k, sym in enumerate(symbols)]  # circles come first
+        symbols = [sym for sym, key in zip(symbols, keys) if key not in cues or ink_check.is_ink(cues[key])]
     arm = _arm_digit(small, symbols)
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]
@@ -2390,6 +2404,19 @@ def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circ
             claimed[owner] = arrow
     circ = [Circle(c.center, c.radius, c.arm, c.confidence, claimed.get(k)) for k, c in enumerate(circles)]
     return circ + symbols
+
+
+def _symbol_cues(parts: _Parts, first_circle: int) -> dict[int, np.ndarray]:
+    """ink_check's cues of a frame component's symbols: arrows by id, circles by their index
+    among the colour's circles (the first of this component's being first_circle)."""
+    n = len(parts.arrows) + len(parts.circles)
+    out = {}
+    for (arrow, path), cues in zip(parts.arrows, parts.path_cues):
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+        out[id(arrow)] = ink_check.symbol_cues(parts.cues, cues, n, False, arrow.confidence, length, parts.half_width)
+    for k, (c, cues) in enumerate(zip(parts.circles, parts.path_cues[len(parts.arrows):])):
+        out[first_circle + k] = ink_check.symbol_cues(parts.cues, cues, n, True, c.confidence, c.radius, parts.half_width)
+    return out
 
 
 def _arm_digit(small: list[tuple[Region, np.ndarray | None]], symbols: list[Symbol]) -> int | None:

@@ -6,12 +6,14 @@ run into a thick shaft, barbed blob tips, circles broken by blending, huge vecto
 
 from __future__ import annotations
 
+from unittest import mock
+
 import cv2
 import numpy as np
 import pytest
 
 import rovid.keypoints as kp
-from rovid import head_tips
+from rovid import head_tips, ink_check
 from rovid.instruction import Arrow, Circle, ImageFormatError, Instruction, KeypointError
 from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
@@ -594,14 +596,18 @@ def test_former_same_hue_object_failures_now_match_every_symbol(bench_background
 
 def test_an_arrow_from_the_centre_of_an_object_sized_blob_is_unsure(bench_backgrounds) -> None:
     """5 loose 31: a corner of a sim render's blue block's side, traced to the block's bright
-    face as its "tail": the tail is a guess, the arrow ranks below the drawn ones."""
+    face as its "tail": the tail is a guess, the arrow ranks below the drawn ones (and
+    ink_check, which looks at the colours along it, drops it)."""
     sk = make_case(31, Style.LOOSE, bench_backgrounds, 5)
-    ins = kp.extract(sk.image)
-    truth, pred = _items(sk.truth), _items(ins)
+    truth = _items(sk.truth)
+    with mock.patch.object(ink_check, "is_ink", return_value=True):
+        pred = _items(kp.extract(sk.image))
     matched = {j for _, j in _match(truth, pred)}
     assert len(matched) == len(truth)
     surest_false = max(p.confidence for j, p in enumerate(pred) if j not in matched)
     assert surest_false < min(pred[j].confidence for j in matched)
+    checked = _items(kp.extract(sk.image))
+    assert len(checked) == len(truth) == len(_match(truth, checked))
 
 
 def _arc_into(corner: np.ndarray, axis: np.ndarray, join: np.ndarray, n: int = 40) -> np.ndarray:

@@ -1,0 +1,211 @@
+"""Whether a symbol read off a camera frame was drawn, or is an object of the ink's hue: a
+small learned check.
+
+The keypoint module's rules (keypoints.parse_component) already drop most objects whose hue
+is an ink's (too thick, too dull, another ink's fringe, the blend along an edge). What gets
+through reads as a weak arrow or circle: the face of a blue block, a strip of a green box
+beside a stroke, an arc of pink along the anti-aliased rim of a red can. Each symbol of a
+frame is scored by a logistic function of cues of the ink component it came from and of the
+symbol itself (CUES, all scale-free); one scoring below MIN_INK_PROBABILITY is dropped, as the
+module already drops an "arrow" shorter than its own head.
+
+COEFFICIENTS were fitted (fit) on symbols harvested (harvest) from synthetic sketches in both
+styles, drawn with seeds the benchmark never uses over sim tabletops it never renders,
+procedural clutter and the real scenes; retrain() redoes that, deterministically. Exact input
+(a sketch layer, vector strokes) holds nothing but ink and is never checked. Pixels and 8-bit
+RGB levels throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+CUES = (
+    "bias",
+    "half_width",  # the component's stroke half-width over 7 px (the widest pen's)
+    "contrast",  # RGB distance of its stroke centres' median colour from the ring just outside it, /255
+    "other_ink",  # fraction of its pixels within 2 px of another colour's ink
+    "symbols",  # how many symbols it held, over 4
+    "off_reference",  # RGB distance of the median colour along the symbol's own stroke (an
+    #                   arrow's skeleton, a circle's fitted rim: not the whole component, which
+    #                   may hold an object of the ink's hue beside it) from the ink's nearest reference, /255
+    "spread",  # mean per-channel interquartile range of the colours along that stroke, /255
+    "thick",  # fraction of that stroke through ink more than two half-widths (+1 px) thick
+    "circle",  # 1 for a circle, 0 for an arrow
+    "confidence",  # the symbol's own confidence
+    "size",  # log of the arrow's length over a head length (max(14, 8.4 half-widths)), or of the circle's radius over that
+)
+# fitted by retrain() (see TRAIN_SEEDS); one weight per CUES entry
+COEFFICIENTS = np.array([-1.65, 1.23, 3.74, -2.24, -4.51, -5.23, -5.14, -8.09, 1.29, 6.20, 1.20])
+# a symbol less likely than this to be ink is dropped; in 4-fold cross-validation over the
+# training seeds (by 15-seed blocks) this dropped 23 of the 107 symbols that matched nothing
+# true, and 1 of the 11698 that did
+MIN_INK_PROBABILITY = 0.3
+# only components holding a symbol less sure than this are checked: a third of the training
+# symbols are, and 23 of the 24 the check dropped in training; it saves 0.6 ms a frame
+CHECK_BELOW_CONFIDENCE = 0.8
+
+TRAIN_SEEDS = range(200000, 200060)  # seeds of the synthetic sketches retrain() learns from
+TRAIN_CASES = 60  # sketches per seed and style
+TRAIN_SIM_SEEDS = (3, 4, 5)  # sim tabletops drawn on in training (the benchmark renders 0-2)
+RIDGE = 1e-6  # L2 penalty of the fit, per harvested symbol (it keeps a batch of drawn symbols only finite)
+OTHER_INK_KERNEL = np.ones((5, 5), np.uint8)  # "near another colour's ink": within 2 px of it
+RING_KERNEL = np.ones((5, 5), np.uint8)  # the ring just outside a component: 2 px wide
+MAX_SAMPLES = 256  # colour statistics are taken over at most this many pixels, evenly spread
+
+
+def component_cues(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, others: np.ndarray | None) -> np.ndarray:
+    """The component cues (CUES[1:4]) of one 0/1 ink crop comp, with the frame's rgb crop
+    under it, its distance transform dt and stroke half-width hw (px), and the other colours'
+    ink mask over the same crop (or None)."""
+    centres = _sample(rgb, (comp > 0) & (dt >= min(hw, float(dt.max()))))
+    outside = _sample(rgb, cv2.dilate(comp, RING_KERNEL) > comp)
+    contrast = float(np.linalg.norm(_median(centres) - _median(outside))) if len(centres) and len(outside) else 0.0
+    near = 0.0
+    if others is not None and cv2.countNonZero(others):
+        reach = cv2.dilate(others, OTHER_INK_KERNEL)
+        near = float(cv2.countNonZero(reach & comp)) / max(cv2.countNonZero(comp), 1)
+    return np.array([hw / 7.0, contrast / 255.0, near])
+
+
+def path_cues(rgb: np.ndarray, comp: np.ndarray, dt: np.ndarray, hw: float, pts: np.ndarray,
+              references: Iterable[tuple[int, int, int]]) -> np.ndarray:
+    """The path cues (CUES[5:8]) of a symbol whose stroke
+    runs through pts ((N, 2) x, y in the crop's pixels; those off the ink are left out unless
+    fewer than 4 are on it)."""
+    h, w = comp.shape
+    xy = np.round(pts).astype(int)
+    xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
+    on = comp[ys, xs] > 0
+    if np.count_nonzero(on) >= 4:
+        xs, ys = xs[on], ys[on]
+    pix = np.sort(rgb[ys, xs].astype(np.float32), axis=0)
+    n = len(pix)
+    ref = float(np.sqrt(np.min(np.sum((np.asarray(references, np.float32) - pix[n // 2]) ** 2, axis=1))))
+    spread = float((pix[(3 * n) // 4] - pix[n // 4]).mean())
+    return np.array([ref / 255.0, spread / 255.0, float(np.count_nonzero(dt[ys, xs] > 2.0 * hw + 1.0)) / n])
+
+
+def rim_points(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:
+    """n points (x, y) on the circle of centre center and radius (px)."""
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.asarray(center) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def _median(values: np.ndarray) -> np.ndarray:
+    """The (upper) median along the first axis; cheaper than np.median on the few hundred samples."""
+    return np.sort(values, axis=0)[len(values) // 2]
+
+
+def _sample(rgb: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """The colours (float32, (N, 3)) of at most MAX_SAMPLES pixels of rgb where `where` holds."""
+    idx = np.flatnonzero(where)
+    if len(idx) > MAX_SAMPLES:
+        idx = idx[:: -(-len(idx) // MAX_SAMPLES)]
+    return rgb.reshape(-1, 3)[idx].astype(np.float32)
+
+
+def symbol_cues(component: np.ndarray, path: np.ndarray, n_symbols: int, circle: bool, confidence: float,
+                size_px: float, hw: float) -> np.ndarray:
+    """The full cue vector (CUES) of one symbol: its component's cues (component_cues), the
+    number of symbols the component held, its path cues (path_cues), and the symbol's kind,
+    confidence and size (px: an arrow's drawn length, a circle's radius)."""
+    head = max(14.0, 8.4 * hw)
+    return np.concatenate([[1.0], component, [n_symbols / 4.0], path,
+                           [float(circle), confidence, math.log(max(size_px, 1.0) / head)]])
+
+
+def ink_probability(cues: np.ndarray, coefficients: np.ndarray = COEFFICIENTS) -> float:
+    """Probability that the symbol with these cues was drawn (a logistic of cues @ coefficients)."""
+    return 1.0 / (1.0 + math.exp(-float(np.clip(cues @ coefficients, -50.0, 50.0))))
+
+
+def is_ink(cues: np.ndarray) -> bool:
+    """Whether a frame's symbol with these cues is kept."""
+    return ink_probability(cues) >= MIN_INK_PROBABILITY
+
+
+# ---------------------------------------------------------------- training
+
+
+def harvest(seeds: Iterable[int], cases: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cues (M, len(CUES)) and labels (M,: 1 drawn, 0 not) of every symbol the keypoint
+    pipeline finds in `cases` synthetic benchmark sketches per seed and style, over the real
+    scenes, sim tabletops TRAIN_SIM_SEEDS and procedural clutter. The pipeline runs as it is,
+    with every symbol checked and is_ink wrapped to note each and keep it; a symbol is drawn when the benchmark
+    matches it to a true one (same step and kind, every keypoint within its 50 px)."""
+    import sys
+    from unittest import mock
+
+    import rovid.keypoints as kp
+    from rovid.instruction import KeypointError
+    from rovid.keypoints_bench import SimRenders, default_backgrounds, make_case
+    from rovid.sketch_synth import Style
+
+    seen: list[np.ndarray] = []
+
+    def record(cues: np.ndarray) -> bool:
+        seen.append(cues)
+        return True
+
+    backgrounds = [SimRenders(TRAIN_SIM_SEEDS) if b.name == "sim_renders" else b for b in default_backgrounds()[0]]
+    X, y = [], []
+    module = sys.modules[__name__]
+    with mock.patch.object(module, "is_ink", record), mock.patch.object(module, "CHECK_BELOW_CONFIDENCE", math.inf):
+        for seed in seeds:
+            for style in Style:
+                for i in range(cases):
+                    sketch = make_case(i, style, backgrounds, seed)
+                    seen.clear()
+                    try:
+                        pred = kp.extract(sketch.image)
+                    except KeypointError:
+                        continue
+                    X += _labelled(seen, pred, sketch.truth, y)
+    return np.array(X).reshape(-1, len(CUES)), np.array(y, int)
+
+
+def _labelled(seen: list[np.ndarray], pred, truth, labels: list[int]) -> list[np.ndarray]:
+    """The cues of one sketch's symbols (is_ink saw them in the order extract() returns them),
+    with their labels appended to labels: 1 when the benchmark's matching pairs every
+    keypoint item of the symbol (a circle and its rotation are two) with a true one."""
+    from rovid.instruction import Instruction, Step
+    from rovid.keypoints_bench import _items, _match
+
+    symbols = [(step.step, s) for step in pred.steps for s in step.symbols]
+    if len(symbols) != len(seen):
+        return []
+    p_items, owner = [], []
+    for k, (step, s) in enumerate(symbols):
+        got = _items(Instruction(pred.width, pred.height, (Step(step, "ink", (s,)),)))
+        p_items += got
+        owner += [k] * len(got)
+    matched = {j for _, j in _match(_items(truth), p_items)}
+    labels += [int(all(j in matched for j, o in enumerate(owner) if o == k)) for k in range(len(symbols))]
+    return list(seen)
+
+
+def fit(X: np.ndarray, y: np.ndarray, ridge: float = RIDGE, iters: int = 50) -> np.ndarray:
+    """Weights maximising the ridge-penalised logistic likelihood of y given X, by Newton's method."""
+    n, f = X.shape
+    w = np.zeros(f)
+    penalty = ridge * n * np.eye(f)
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-np.clip(X @ w, -50.0, 50.0)))
+        grad = X.T @ (y - p) - penalty @ w
+        hess = -(X * (p * (1.0 - p))[:, None]).T @ X - penalty
+        step = np.linalg.solve(hess, grad)
+        w -= step
+        if float(np.abs(step).max()) < 1e-8:
+            break
+    return w
+
+
+def retrain(seeds: Iterable[int] = TRAIN_SEEDS, cases: int = TRAIN_CASES) -> np.ndarray:
+    """Coefficients fitted afresh on the symbols of the given seeds (COEFFICIENTS are
+    retrain()'s, rounded)."""
+    return fit(*harvest(seeds, cases))
