@@ -45,8 +45,9 @@ COEFFICIENTS = np.array([-1.65, 1.23, 3.74, -2.24, -4.51, -5.23, -5.14, -8.09, 1
 # training seeds (by 15-seed blocks) this dropped 23 of the 107 symbols that matched nothing
 # true, and 1 of the 11698 that did
 MIN_INK_PROBABILITY = 0.3
-# only components holding a symbol less sure than this are checked: a third of the training
-# symbols are, and 23 of the 24 the check dropped in training; it saves 0.6 ms a frame
+# only components holding a symbol less sure than this are checked; a third of the training
+# symbols are less sure, and so were 23 of the 24 that the fitted check drops; checking no
+# more saves 0.6 ms a frame
 CHECK_BELOW_CONFIDENCE = 0.8
 
 TRAIN_SEEDS = range(200000, 200060)  # seeds of the synthetic sketches retrain() learns from
@@ -136,8 +137,9 @@ def harvest(seeds: Iterable[int], cases: int) -> tuple[np.ndarray, np.ndarray]:
     """Cues (M, len(CUES)) and labels (M,: 1 drawn, 0 not) of every symbol the keypoint
     pipeline finds in `cases` synthetic benchmark sketches per seed and style, over the real
     scenes, sim tabletops TRAIN_SIM_SEEDS and procedural clutter. The pipeline runs as it is,
-    with every symbol checked and is_ink wrapped to note each and keep it; a symbol is drawn when the benchmark
-    matches it to a true one (same step and kind, every keypoint within its 50 px)."""
+    with every symbol checked and is_ink wrapped to note each and keep it; a symbol is drawn
+    when the benchmark matches it to a true one (same step and kind, every keypoint within
+    its 50 px)."""
     import sys
     from unittest import mock
 
