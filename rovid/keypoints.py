@@ -1509,7 +1509,9 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
     straight (a free end each way, chords at least V_SIDE_MIN_STRAIGHT_DEG apart); along one
     side it turns at the apex (the point farthest from that edge's chord) into the other
     barb, V_SIDE_SPREAD_DEG apart, which runs out to a free end. Barbs are a head's size,
-    and the shaft, longer than either side, leaves the junction backwards, behind the V.
+    and the shaft, longer than either barb (not than the apex side, which holds a barb and the
+    stretch from the junction to the apex: a short arrow's shaft is often shorter than that),
+    leaves the junction backwards, behind the V.
     The tip is the ink ahead of the apex along the V's axis, less the pen's half-width.
     """
     hw = g.half_width
@@ -1520,8 +1522,6 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
     for shaft in inc:
         a, b = [i for i in inc if i != shaft]
         if g.nodes[g.other(a, n)].kind != "end" or g.nodes[g.other(b, n)].kind != "end":
-            continue
-        if g.edges[shaft].length < max(g.edges[a].length, g.edges[b].length):
             continue
         for apex_edge, stub in ((a, b), (b, a)):
             pts = g.edges[apex_edge].from_node(n)
@@ -1535,6 +1535,8 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
             l_in, l_out = float(np.linalg.norm(apex - xy)), float(np.linalg.norm(end - apex))
             if min(l_in, l_out) < max(3.0, hw) or l_out < 0.3 * size:
                 continue
+            if g.edges[shaft].length < max(g.edges[stub].length, l_out):
+                continue  # the shaft is longer than either barb
             to_apex, to_stub = _unit(apex - xy), _unit(stub_end - xy)
             if float(np.dot(to_apex, to_stub)) > math.cos(math.radians(V_SIDE_MIN_STRAIGHT_DEG)):
                 continue  # the barb through the junction is not straight

@@ -662,6 +662,18 @@ def test_stored_tip_coefficients_pick_the_tip_of_held_out_synthetic_heads() -> N
     assert head_tips.accuracy(X, y, retrained) >= stored - 0.03
 
 
+def test_short_arrow_whose_shaft_joins_a_barb_below_the_apex(bench_backgrounds) -> None:
+    """Loose seed 24 case 21: a wide pen's short pink arrow whose shaft meets the upper barb
+    below the apex; the apex side (barb plus the stretch to the apex) is longer than the
+    shaft, which ruled the side-joined V out, and the arrow was lost without a warning."""
+    sk = make_case(21, Style.LOOSE, bench_backgrounds, 24)
+    ins = kp.extract(sk.image)
+    assert [s.step for s in ins.steps] == [1, 2, 3]
+    for t, p in _all_matched(sk, ins):
+        if t.kind == "arrow":
+            assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
+
+
 def test_tail_ring_closing_on_a_thick_node_is_a_ring(bench_backgrounds) -> None:
     """Loose seed 11 case 57: the shaft and a barb run into the tail ring's rim at one thick
     node; the ring's own edge sweeps only 280 degrees, and the tail was put 55 px down the shaft."""
