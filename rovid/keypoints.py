@@ -1524,6 +1524,8 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
         if g.nodes[g.other(a, n)].kind != "end" or g.nodes[g.other(b, n)].kind != "end":
             continue
         for apex_edge, stub in ((a, b), (b, a)):
+            if g.edges[shaft].length < g.edges[stub].length:
+                continue  # the shaft is longer than either barb (the other is checked below)
             pts = g.edges[apex_edge].from_node(n)
             end, stub_end = pts[-1], g.edges[stub].from_node(n)[-1]
             if g.edges[stub].length + g.edges[apex_edge].length > 2 * BARB_MAX_HEADS * size:
@@ -1535,8 +1537,8 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
             l_in, l_out = float(np.linalg.norm(apex - xy)), float(np.linalg.norm(end - apex))
             if min(l_in, l_out) < max(3.0, hw) or l_out < 0.3 * size:
                 continue
-            if g.edges[shaft].length < max(g.edges[stub].length, l_out):
-                continue  # the shaft is longer than either barb
+            if g.edges[shaft].length < l_out:
+                continue
             to_apex, to_stub = _unit(apex - xy), _unit(stub_end - xy)
             if float(np.dot(to_apex, to_stub)) > math.cos(math.radians(V_SIDE_MIN_STRAIGHT_DEG)):
                 continue  # the barb through the junction is not straight
