@@ -1965,11 +1965,10 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         cur = g.other(rest[0], cur)
     if cur in head_nodes and cur not in demoted:
         other = next(h for h in heads if h.node == cur)
-        if head.score >= other.score + HEAD_SCORE_MARGIN:
-            demoted.add(cur)  # the weaker end is the tail (a dot or ring read as a head)
-        elif other.roundness >= max(DOT_MIN_ROUNDNESS, head.roundness + HEAD_ROUNDNESS_MARGIN):
-            demoted.add(cur)  # heads of similar strength: the clearly rounder is a tail dot
-        elif head.roundness >= max(DOT_MIN_ROUNDNESS, other.roundness + HEAD_ROUNDNESS_MARGIN):
+        tail_end = _tail_end(head, other)
+        if tail_end is other:
+            demoted.add(cur)
+        elif tail_end is head:
             demoted.add(n)  # this end is the tail dot: trace the arrow from the other end
             used.difference_update(walked)
             _trace_arrow(g, comp, other, loops, used, heads, offset, config, parts, demoted)
@@ -1989,6 +1988,18 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
                   tuple(head.tip + offset), confidence=float(head.score * conf_tail))
     parts.arrows.append((arrow, path + offset))
+
+
+def _tail_end(head: _Head, other: _Head) -> _Head | None:
+    """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
+    that is its tail, or None when they cannot be told apart."""
+    if head.score >= other.score + HEAD_SCORE_MARGIN:
+        return other  # the weaker end is the tail (a dot or ring read as a head)
+    if other.roundness >= max(DOT_MIN_ROUNDNESS, head.roundness + HEAD_ROUNDNESS_MARGIN):
+        return other  # heads of similar strength: the clearly rounder is a tail dot
+    if head.roundness >= max(DOT_MIN_ROUNDNESS, other.roundness + HEAD_ROUNDNESS_MARGIN):
+        return head
+    return None
 
 
 SHAFT_MAX_THICK_FRACTION = 0.5  # a shaft runs through ink much wider than its pen along at most this much of its length
@@ -2111,7 +2122,7 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
 # A thin pen's stroke in a JPEG frame breaks where its blend with the background leaves the
 # ink's hue family (green over orange wood reads yellow, blue over red reads purple): facing
 # stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
-BRIDGE_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
+BRIDGE_MAX_HALF_WIDTH_PX = 1.5  # only pens this thin (half-width, px; pens of 2-4 px) break so
 BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
 BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
@@ -2139,6 +2150,8 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
     at the other (see _may_join) and the join reaches a stroke at least min_size px wide or
     high that is not the fringe of another colour (others: the other colours' masks): the
     blend at the edges of a blue stroke over red reads pink, in pieces that must stay apart.
+    Two pieces that each fall short of min_size may join each other across a short gap when
+    together they span it (see _paired_pieces).
     """
     all_contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if found is not None:
@@ -2159,8 +2172,9 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
     np.fill_diagonal(near, False)
     anchored = {int(k): not _hugs(mask, others, boxes[k])
                 for k in np.flatnonzero((boxes[:, 2:].max(axis=1) >= min_size) & near.any(axis=1))}
+    paired = _paired_pieces(mask, others, boxes, near, anchored, min_size)
     reach = np.zeros(len(boxes), bool)
-    reach[[k for k, a in anchored.items() if a]] = True
+    reach[[k for k, a in anchored.items() if a] + sorted(paired)] = True
     for _ in range(BRIDGE_MAX_PIECES):  # only pieces a chain of joins from an anchor can reach
         reach |= near[reach].any(axis=0)
     ends: list[_StrokeEnd] = []
@@ -2173,10 +2187,12 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
     out, used, joined = mask, set(), True
     while joined:  # a fragment joined to an anchored stroke anchors the next join
         joined = False
-        for _, i, j in pairs:
+        for d, i, j in pairs:
             a, b = ends[i], ends[j]
             ga, gb = group[a.comp], group[b.comp]
-            if i in used or j in used or ga == gb or not (anchored[ga] or anchored[gb]):
+            if i in used or j in used or ga == gb:
+                continue
+            if not (anchored[ga] or anchored[gb] or _pair_joins(a, b, paired, boxes, min_size, d)):
                 continue
             out = out.copy() if out is mask else out
             p, q = np.round(a.xy - 0.5).astype(int), np.round(b.xy - 0.5).astype(int)
@@ -2186,6 +2202,37 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
             anchored[ga] = True
             joined = True
     return out
+
+
+def _paired_pieces(mask: np.ndarray, others: np.ndarray | None, boxes: np.ndarray, near: np.ndarray,
+                   anchored: dict[int, bool], min_size: float) -> set[int]:
+    """Pieces (indices into boxes, x, y, w, h) smaller than min_size that lie near another
+    such piece with which they would span min_size, away from the other colours' ink: a
+    thin pen's short arrow broken in two, whose head and shaft are each the size of a digit."""
+    out: set[int] = set()
+    for k, j in zip(*np.nonzero(np.triu(near))):
+        k, j = int(k), int(j)
+        if k in anchored or j in anchored or _union_size(boxes[k], boxes[j]) < min_size:
+            continue
+        lo = np.minimum(boxes[k][:2], boxes[j][:2])
+        hi = np.maximum(boxes[k][:2] + boxes[k][2:], boxes[j][:2] + boxes[j][2:])
+        if not _hugs(mask, others, np.concatenate([lo, hi - lo])):
+            out |= {k, j}
+    return out
+
+
+def _pair_joins(a: _StrokeEnd, b: _StrokeEnd, paired: set[int], boxes: np.ndarray, min_size: float, gap: float) -> bool:
+    """Whether two stroke ends of paired pieces (see _paired_pieces) join without an anchor:
+    across a short gap (BRIDGE_SHORT_GAP_PX), into a stroke of at least min_size."""
+    return (a.comp in paired and b.comp in paired and gap <= BRIDGE_SHORT_GAP_PX
+            and _union_size(boxes[a.comp], boxes[b.comp]) >= min_size)
+
+
+def _union_size(a: np.ndarray, b: np.ndarray) -> int:
+    """The longer side (px) of the box around two (x, y, w, h) boxes."""
+    lo = np.minimum(a[:2], b[:2])
+    hi = np.maximum(a[:2] + a[2:], b[:2] + b[2:])
+    return int((hi - lo).max())
 
 
 def _thin_enough(contour: np.ndarray, holes: Sequence[np.ndarray] = ()) -> bool:

@@ -674,6 +674,20 @@ def test_short_arrow_whose_shaft_joins_a_barb_below_the_apex(bench_backgrounds) 
             assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
 
 
+def test_thin_short_arrow_broken_into_two_digit_sized_pieces_is_rejoined(bench_backgrounds) -> None:
+    """Loose seed 28 case 53: a 2.3 px blue pen over wood breaks the shaft of a short arrow
+    into a head piece and a tail piece, each smaller than a digit, so no anchor carried a
+    bridge across the gap (and the head's blend made it too thick to count as a thin pen):
+    the arrow was lost without a warning."""
+    sk = make_case(53, Style.LOOSE, bench_backgrounds, 28)
+    ins = kp.extract(sk.image)
+    assert 2 in [s.step for s in ins.steps]
+    (blue,) = next(s for s in ins.steps if s.step == 2).symbols
+    (truth,) = next(s for s in sk.truth.steps if s.step == 2).symbols
+    assert np.hypot(*np.subtract(blue.head, truth.head)) < 8.0
+    assert np.hypot(*np.subtract(blue.tail, truth.tail)) < 8.0
+
+
 def test_tail_ring_closing_on_a_thick_node_is_a_ring(bench_backgrounds) -> None:
     """Loose seed 11 case 57: the shaft and a barb run into the tail ring's rim at one thick
     node; the ring's own edge sweeps only 280 degrees, and the tail was put 55 px down the shaft."""
