@@ -40,10 +40,10 @@ CUES = (
     "size",  # log of the arrow's length over a head length (max(14, 8.4 half-widths)), or of the circle's radius over that
 )
 # fitted by retrain() (see TRAIN_SEEDS); one weight per CUES entry
-COEFFICIENTS = np.array([-1.26, 1.31, 3.16, -2.15, -4.79, -5.76, -7.83, -7.85, 1.45, 6.28, 1.26])
+COEFFICIENTS = np.array([-1.61, 1.30, 3.77, -2.27, -4.30, -5.89, -4.49, -7.83, 1.34, 5.95, 1.23])
 # a symbol less likely than this to be ink is dropped; in 4-fold cross-validation over the
-# training seeds (by 15-seed blocks) this dropped 26 of the 109 symbols that matched nothing
-# true, and 2 of the 11707 that did
+# training seeds (by 15-seed blocks) this dropped 27 of the 111 symbols that matched nothing
+# true, and 1 of the 11705 that did
 MIN_INK_PROBABILITY = 0.3
 # only components holding a symbol less sure than this are checked; a third of the training
 # symbols are less sure, and so were 27 of the 28 that the fitted check drops; checking no

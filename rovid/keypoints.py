@@ -2122,7 +2122,8 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
 # A thin pen's stroke in a JPEG frame breaks where its blend with the background leaves the
 # ink's hue family (green over orange wood reads yellow, blue over red reads purple): facing
 # stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
-BRIDGE_MAX_HALF_WIDTH_PX = 1.5  # only pens this thin (half-width, px; pens of 2-4 px) break so
+BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
+BRIDGE_MAX_HALF_WIDTH_PX = 1.5  # ... though a piece smaller than a digit may be this wide (its blend thickens a small head)
 BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
 BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))  # the other within this angle
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
@@ -2179,7 +2180,8 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
         reach |= near[reach].any(axis=0)
     ends: list[_StrokeEnd] = []
     for k in np.flatnonzero(reach):
-        ends += _stroke_ends(mask, contours[k], boxes[k], int(k))
+        pen = BRIDGE_MAX_HALF_WIDTH_PX if boxes[k][2:].max() < min_size else BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX
+        ends += _stroke_ends(mask, contours[k], boxes[k], int(k), pen)
         anchored.setdefault(int(k), False)
     pairs = sorted((float(np.linalg.norm(b.xy - a.xy)), i, j) for i, a in enumerate(ends) for j, b in enumerate(ends)
                    if i < j and a.comp != b.comp and _may_join(a, b))
@@ -2209,15 +2211,16 @@ def _paired_pieces(mask: np.ndarray, others: np.ndarray | None, boxes: np.ndarra
     """Pieces (indices into boxes, x, y, w, h) smaller than min_size that lie near another
     such piece with which they would span min_size, away from the other colours' ink: a
     thin pen's short arrow broken in two, whose head and shaft are each the size of a digit."""
+    small = np.ones(len(boxes), bool)
+    small[list(anchored)] = False
+    ks, js = np.nonzero(np.triu(near & small[:, None] & small[None, :]))
+    lo = np.minimum(boxes[ks, :2], boxes[js, :2])
+    hi = np.maximum(boxes[ks, :2] + boxes[ks, 2:], boxes[js, :2] + boxes[js, 2:])
+    spans = (hi - lo).max(axis=1) >= min_size
     out: set[int] = set()
-    for k, j in zip(*np.nonzero(np.triu(near))):
-        k, j = int(k), int(j)
-        if k in anchored or j in anchored or _union_size(boxes[k], boxes[j]) < min_size:
-            continue
-        lo = np.minimum(boxes[k][:2], boxes[j][:2])
-        hi = np.maximum(boxes[k][:2] + boxes[k][2:], boxes[j][:2] + boxes[j][2:])
-        if not _hugs(mask, others, np.concatenate([lo, hi - lo])):
-            out |= {k, j}
+    for k, j, a, b in zip(ks[spans], js[spans], lo[spans], hi[spans]):
+        if not _hugs(mask, others, np.concatenate([a, b - a])):
+            out |= {int(k), int(j)}
     return out
 
 
@@ -2274,15 +2277,15 @@ def _hugs(mask: np.ndarray, others: np.ndarray | None, box: np.ndarray) -> bool:
     return cv2.countNonZero(comp & cv2.dilate(near, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) >= FRINGE_MIN_FRACTION * n
 
 
-def _stroke_ends(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, k: int) -> list[_StrokeEnd]:
+def _stroke_ends(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, k: int, max_hw: float) -> list[_StrokeEnd]:
     """The free ends of component k of mask (its outer contour and box x, y, w, h); none when
-    it is too short or thicker than a thin pen."""
+    it is too short or its pen is wider than max_hw (half-width, px)."""
     x, y, w, h = (int(v) for v in box)
     comp = np.zeros((h + 4, w + 4), np.uint8)
     cv2.drawContours(comp, [contour], 0, 1, -1, offset=(2 - x, 2 - y))
     comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
     dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
-    if float(dt.max()) > 2 * BRIDGE_MAX_HALF_WIDTH_PX + 1 and stroke_half_width(comp, dt) > BRIDGE_MAX_HALF_WIDTH_PX:
+    if float(dt.max()) > 2 * max_hw + 1 and stroke_half_width(comp, dt) > max_hw:
         return []
     skel = thin(comp)
     ys, xs = np.nonzero(skel)
