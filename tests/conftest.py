@@ -1,4 +1,5 @@
-"""Shared fixtures: sim cells for both arm models, and the hardware conformance switch.
+"""Shared fixtures: sim cells for both arm models, the hardware conformance switch, and the
+keypoint benchmark's backgrounds.
 
 The conformance suites run on the sim for the xArm6 and the UR5. On a real lab cell run
 ``pytest -m hardware --hardware-config /etc/rovid/cell.toml``: the same tests then drive the
@@ -13,6 +14,7 @@ import pytest
 
 from drivers.cell import Cell
 from rovid.backends import build_cell, resolve_config
+from rovid.keypoints_bench import default_backgrounds
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -64,3 +66,12 @@ def sim_cell(request: pytest.FixtureRequest) -> Iterator[Cell]:
         yield c
     finally:
         c.close()
+
+
+@pytest.fixture(scope="module")
+def bench_backgrounds():
+    """The keypoint benchmark's default backgrounds (real scenes, sim renders, clutter, in turn)."""
+    sources, _ = default_backgrounds()
+    if len(sources) != 3:
+        pytest.skip("real scenes not found: the benchmark's case indices differ")
+    return sources

@@ -12,15 +12,10 @@ import pytest
 
 import rovid.keypoints as kp
 from rovid import ink_check
-from rovid.keypoints_bench import _items, _match, default_backgrounds, make_case
+from rovid.keypoints_bench import _items, _match, make_case
 from rovid.sketch_synth import ArrowSpec, DrawOptions, Style, draw_sketch
 
 GREEN = ((0, 230, 90),)
-
-
-@pytest.fixture(scope="module")
-def bench_backgrounds():
-    return default_backgrounds()[0]
 
 
 def _cues(mask: np.ndarray, rgb: np.ndarray, pen_half_width: float | None = None) -> dict[str, float]:

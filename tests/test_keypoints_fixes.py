@@ -397,15 +397,6 @@ def test_former_real_scene_layer_failures_now_match_every_symbol(index: int) -> 
     assert len(_match(truth, pred)) == len(truth) == len(pred)
 
 
-@pytest.fixture(scope="module")
-def bench_backgrounds():
-    """The benchmark's default backgrounds (real scenes, sim renders, clutter, in turn)."""
-    sources, _ = default_backgrounds()
-    if len(sources) != 3:
-        pytest.skip("real scenes not found: the benchmark's case indices differ")
-    return sources
-
-
 def _all_matched(sk: SynthSketch, ins: Instruction) -> list[tuple]:
     """Every true symbol of sk matched one to one by a symbol of ins (nothing missed, nothing
     extra): (truth item, predicted item) pairs."""
