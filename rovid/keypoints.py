@@ -2183,8 +2183,11 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
         pen = BRIDGE_MAX_HALF_WIDTH_PX if boxes[k][2:].max() < min_size else BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX
         ends += _stroke_ends(mask, contours[k], boxes[k], int(k), pen)
         anchored.setdefault(int(k), False)
-    pairs = sorted((float(np.linalg.norm(b.xy - a.xy)), i, j) for i, a in enumerate(ends) for j, b in enumerate(ends)
-                   if i < j and a.comp != b.comp and _may_join(a, b))
+    xy = np.array([e.xy for e in ends]).reshape(-1, 2)
+    piece = np.array([e.comp for e in ends])
+    dist = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    close = np.triu((dist <= BRIDGE_MAX_GAP_PX) & (piece[:, None] != piece[None, :]), 1)  # _may_join's first test, for all at once
+    pairs = sorted((float(dist[i, j]), int(i), int(j)) for i, j in zip(*np.nonzero(close)) if _may_join(ends[i], ends[j]))
     group = {k: k for k in anchored}
     out, used, joined = mask, set(), True
     while joined:  # a fragment joined to an anchored stroke anchors the next join
