@@ -75,9 +75,8 @@ def component_cues(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
 
 def path_cues(rgb: np.ndarray, comp: np.ndarray, dt: np.ndarray, hw: float, pts: np.ndarray,
               references: Iterable[tuple[int, int, int]]) -> np.ndarray:
-    """The path cues (CUES[5:8]) of a symbol whose stroke
-    runs through pts ((N, 2) x, y in the crop's pixels; those off the ink are left out unless
-    fewer than 4 are on it)."""
+    """The path cues (CUES[5:8]) of a symbol whose stroke runs through pts ((N, 2) x, y in
+    the crop's pixels; those off the ink are left out unless fewer than 4 are on it)."""
     h, w = comp.shape
     xy = np.round(pts).astype(int)
     xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
