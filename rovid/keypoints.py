@@ -488,6 +488,7 @@ def _redundant_lut() -> np.ndarray:
 
 
 _ZS1, _ZS2, _REDUNDANT = _zhang_suen_lut(True), _zhang_suen_lut(False), _redundant_lut()
+_REDUNDANT_LIST = _REDUNDANT.tolist()  # for the pixel-by-pixel part of _drop_redundant
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
 
 
@@ -545,25 +546,51 @@ def thin(mask: np.ndarray) -> np.ndarray:
             break
         # next round, only pixels next to a deletion (or next to one in its first half) can go
         box = (max(0, killed[0] - 2), max(0, killed[1] - 2), min(w, killed[2] + 2), min(h, killed[3] + 2))
+    _drop_redundant(m)
+    return m
+
+
+def _drop_redundant(m: np.ndarray) -> None:
+    """Delete, in raster order, the skeleton pixels of m (in place) whose neighbours stay one
+    8-connected group without them (see _redundant_lut): the corners of staircase steps."""
     flat = m.ravel()
-    offs = _offsets(mask.shape[1])
+    offs = _offsets(m.shape[1])
     idx = np.flatnonzero(flat)
-    cand = idx[_REDUNDANT[_codes(flat, idx, offs)]]
+    codes = _codes(flat, idx, offs)
+    redundant = _REDUNDANT[codes]
+    cand = idx[redundant]
     if len(cand) == 0:
-        return m
+        return
     # deleting one pixel changes only its neighbours' codes: a candidate with no candidate
-    # next to it goes whatever the order; the others are decided one by one in raster order
+    # next to it goes whatever the order; the others are decided one by one in raster order,
+    # each deletion clearing its bit in the codes of the candidates next to it
     is_cand = np.zeros(len(flat), bool)
     is_cand[cand] = True
-    crowded = np.zeros(len(cand), bool)
-    for off in offs:
-        crowded |= is_cand[cand + off]
+    next_to = is_cand[cand[:, None] + offs]  # (n, 8): which neighbours are candidates
+    crowded = next_to.any(axis=1)
     flat[cand[~crowded]] = 0
-    weights = 1 << np.arange(8)
-    for i in cand[crowded]:
-        if _REDUNDANT[int(flat[i + offs] @ weights)]:
+    code = dict(zip(cand[crowded].tolist(), codes[redundant][crowded].tolist()))
+    table = _REDUNDANT_LIST
+    steps = offs.tolist()
+    for i, near in zip(code, next_to[crowded].tolist()):
+        if table[code[i]]:
             flat[i] = 0
-    return m
+            for bit, (off, is_near) in enumerate(zip(steps, near)):
+                if is_near:
+                    code[i + off] &= ~(1 << ((bit + 4) % 8))  # i is its neighbour's opposite neighbour
+
+
+def thin_all(masks: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """thin() of each 0/1 mask (each with a zero border of at least two pixels), in one
+    call on the masks laid side by side: on small pieces thin() costs its calls, not its
+    pixels, and thinning looks no further than a pixel's neighbours, so the pieces do not
+    touch one another."""
+    if len(masks) < 2:
+        return [thin(m) for m in masks]
+    height = max(m.shape[0] for m in masks)
+    row = thin(np.hstack([np.pad(m, ((0, height - m.shape[0]), (0, 0))) for m in masks]))
+    cuts = np.cumsum([0] + [m.shape[1] for m in masks])
+    return [row[:m.shape[0], a:b] for m, a, b in zip(masks, cuts[:-1], cuts[1:])]
 
 
 # ---------------------------------------------------------------- stroke graph
@@ -2178,11 +2205,11 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
     reach[[k for k, a in anchored.items() if a] + sorted(paired)] = True
     for _ in range(BRIDGE_MAX_PIECES):  # only pieces a chain of joins from an anchor can reach
         reach |= near[reach].any(axis=0)
-    ends: list[_StrokeEnd] = []
-    for k in np.flatnonzero(reach):
-        pen = BRIDGE_MAX_HALF_WIDTH_PX if boxes[k][2:].max() < min_size else BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX
-        ends += _stroke_ends(mask, contours[k], boxes[k], int(k), pen)
-        anchored.setdefault(int(k), False)
+    pieces = [int(k) for k in np.flatnonzero(reach)]
+    pens = [BRIDGE_MAX_HALF_WIDTH_PX if boxes[k][2:].max() < min_size else BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX for k in pieces]
+    ends = _stroke_ends(mask, contours, boxes, pieces, pens)
+    for k in pieces:
+        anchored.setdefault(k, False)
     xy = np.array([e.xy for e in ends]).reshape(-1, 2)
     piece = np.array([e.comp for e in ends])
     dist = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
@@ -2280,27 +2307,32 @@ def _hugs(mask: np.ndarray, others: np.ndarray | None, box: np.ndarray) -> bool:
     return cv2.countNonZero(comp & cv2.dilate(near, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) >= FRINGE_MIN_FRACTION * n
 
 
-def _stroke_ends(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, k: int, max_hw: float) -> list[_StrokeEnd]:
-    """The free ends of component k of mask (its outer contour and box x, y, w, h); none when
-    it is too short or its pen is wider than max_hw (half-width, px)."""
-    x, y, w, h = (int(v) for v in box)
-    comp = np.zeros((h + 4, w + 4), np.uint8)
-    cv2.drawContours(comp, [contour], 0, 1, -1, offset=(2 - x, 2 - y))
-    comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
-    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
-    if float(dt.max()) > 2 * max_hw + 1 and stroke_half_width(comp, dt) > max_hw:
-        return []
-    skel = thin(comp)
-    ys, xs = np.nonzero(skel)
-    if len(xs) < BRIDGE_MIN_SKELETON_PX:
-        return []
-    pts = np.stack([xs + 0.5, ys + 0.5], axis=1)
-    flat = skel.ravel()
-    deg = _POPCOUNT[_codes(flat, np.flatnonzero(flat), _offsets(skel.shape[1]))]
-    out = []
-    for end in pts[deg == 1]:
-        near = pts[np.hypot(*(pts - end).T) <= BRIDGE_DIRECTION_REACH_PX]
-        out.append(_StrokeEnd(end + np.array([x - 2.0, y - 2.0]), _unit(end - near.mean(axis=0)), k))
+def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.ndarray, pieces: list[int],
+                 pens: list[float]) -> list[_StrokeEnd]:
+    """The free ends of the given components of mask (indices into their outer contours and
+    boxes x, y, w, h); none for one that is too short or whose pen is wider than its pens
+    entry (half-width, px)."""
+    crops: list[tuple[int, np.ndarray]] = []
+    for k, max_hw in zip(pieces, pens):
+        x, y, w, h = (int(v) for v in boxes[k])
+        comp = np.zeros((h + 4, w + 4), np.uint8)
+        cv2.drawContours(comp, [contours[k]], 0, 1, -1, offset=(2 - x, 2 - y))
+        comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
+        dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+        if float(dt.max()) <= 2 * max_hw + 1 or stroke_half_width(comp, dt) <= max_hw:
+            crops.append((k, comp))
+    out: list[_StrokeEnd] = []
+    for (k, _), skel in zip(crops, thin_all([comp for _, comp in crops])):
+        ys, xs = np.nonzero(skel)
+        if len(xs) < BRIDGE_MIN_SKELETON_PX:
+            continue
+        pts = np.stack([xs + 0.5, ys + 0.5], axis=1)
+        flat = skel.ravel()
+        deg = _POPCOUNT[_codes(flat, np.flatnonzero(flat), _offsets(skel.shape[1]))]
+        origin = boxes[k][:2] - 2.0
+        for end in pts[deg == 1]:
+            near = pts[np.hypot(*(pts - end).T) <= BRIDGE_DIRECTION_REACH_PX]
+            out.append(_StrokeEnd(end + origin, _unit(end - near.mean(axis=0)), k))
     return out
 
 
