@@ -2464,15 +2464,21 @@ HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and thi
 def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
     """A warning for each leftover stroke of a component long enough to be a shaft: twice a
     digit's size, or for a thin pen (whose short arrows are shorter than that) a digit's size
-    and HEADLESS_MIN_HALF_WIDTHS half-widths (px)."""
+    and HEADLESS_MIN_HALF_WIDTHS half-widths (px). A component that gave nothing else, whose
+    leftovers are each shorter than that but together as long, gets one warning for them all:
+    drawn strokes tangled past reading (a barb drawn back over the shaft) are not dropped
+    without a word."""
     shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
-    out = []
-    for pts in parts.leftovers:
-        length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-        if length >= shaft:
-            out.append(KeypointWarning("arrow_without_head",
-                                       f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
-                                       "(draw an open V or a filled triangle at the goal)", _region(pts, 2)))
+    lengths = [float(np.hypot(*np.diff(pts, axis=0).T).sum()) for pts in parts.leftovers]
+    out = [KeypointWarning("arrow_without_head",
+                           f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
+                           "(draw an open V or a filled triangle at the goal)", _region(pts, 2))
+           for pts, length in zip(parts.leftovers, lengths) if length >= shaft]
+    if not (out or parts.arrows or parts.circles or parts.warnings) and sum(lengths) >= shaft:
+        out.append(KeypointWarning("arrow_without_head",
+                                   f"{entry.name} strokes {sum(lengths):.0f} px long in all read as neither an arrow "
+                                   "nor a circle (draw the arrowhead as an open V or a filled triangle clear of the shaft)",
+                                   _region(np.concatenate(parts.leftovers), 2)))
     return out
 
 

@@ -2,7 +2,8 @@
 tail ring, a V whose barb runs back along the shaft, exact sketch layers at any opacity, the
 benchmark's input forms, thin strokes broken by JPEG blending, and thick spots mid-shaft;
 V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging, tail dots
-run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases."""
+run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases,
+strokes read as nothing (warned about)."""
 
 from __future__ import annotations
 
@@ -705,3 +706,15 @@ def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail(bench_backgr
     for t, p in _all_matched(sk, ins):
         assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_strokes_read_as_nothing_are_warned_about_not_dropped(bench_backgrounds) -> None:
+    """Loose seed 18 case 25: a thin pen's V with one barb drawn back along the shaft leaves a
+    tangle of short skeleton edges; the green arrow vanished without a warning."""
+    sk = make_case(25, Style.LOOSE, bench_backgrounds, 18)
+    ins = kp.extract(sk.image)
+    (truth,) = [t for t in _items(sk.truth) if t.kind == "arrow"]
+    headless = [w for w in ins.warnings if w.code == "arrow_without_head"]
+    assert len(headless) == 1 and "green" in headless[0].message
+    r = headless[0].region
+    assert r.x0 - 10 <= truth.points["head"][0] <= r.x1 + 10 and r.y0 - 10 <= truth.points["head"][1] <= r.y1 + 10
