@@ -976,7 +976,8 @@ def _xy(pix: np.ndarray, w: int) -> np.ndarray:
     return out
 
 
-LINK_MAX_HALF_WIDTHS = 2.5  # two junctions joined by a link shorter than this many half-widths (+1 px) are one
+LINK_MAX_HALF_WIDTHS = 3.0  # two junctions joined by a link shorter than this many half-widths (+1 px) are one
+# (a V whose shaft meets one barb short of the apex thins into two such junctions)
 
 
 def prune(g: Graph, lone_shafts: bool = False) -> None:

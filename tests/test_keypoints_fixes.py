@@ -718,3 +718,15 @@ def test_strokes_read_as_nothing_are_warned_about_not_dropped(bench_backgrounds)
     assert len(headless) == 1 and "green" in headless[0].message
     r = headless[0].region
     assert r.x0 - 10 <= truth.points["head"][0] <= r.x1 + 10 and r.y0 - 10 <= truth.points["head"][1] <= r.y1 + 10
+
+
+def test_v_whose_shaft_meets_a_barb_short_of_the_apex_is_one_head(bench_backgrounds) -> None:
+    """Loose seed 23 case 53: the shaft joins one barb a little below the apex, and the apex
+    thins into two junctions 2.5-3 half-widths (+1 px) apart; neither read as a head, and the arrow
+    was warned about as headless."""
+    sk = make_case(53, Style.LOOSE, bench_backgrounds, 23)
+    ins = kp.extract(sk.image)
+    for t, p in _all_matched(sk, ins):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
