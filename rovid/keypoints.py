@@ -1527,7 +1527,7 @@ def _triangle_tip(verts: np.ndarray, attach: np.ndarray, forward: np.ndarray) ->
     return verts[int(np.argmax(np.linalg.norm(rel, axis=1) + rel @ forward))]
 
 
-V_SIDE_SPREAD_DEG = (25.0, 100.0)  # the angle between the barbs of a V whose shaft joins one barb from the side
+V_SIDE_SPREAD_DEG = (25.0, 112.0)  # the angle between the barbs of a V whose shaft joins one barb from the side
 V_SIDE_MIN_STRAIGHT_DEG = 150.0  # ... that barb runs on straight through the junction
 
 

@@ -730,3 +730,13 @@ def test_v_whose_shaft_meets_a_barb_short_of_the_apex_is_one_head(bench_backgrou
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_wide_v_joined_from_the_side_is_not_read_backwards(bench_backgrounds) -> None:
+    """Loose seed 24 case 30: the shaft joins a wide V's left barb 8 px below the apex, the
+    barbs 104 degrees apart; the right barb read as a short arrow of its own and the shaft as
+    an arrow pointing back at its tail dot."""
+    sk = make_case(30, Style.LOOSE, bench_backgrounds, 24)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
+        assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
