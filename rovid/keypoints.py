@@ -1984,6 +1984,10 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         rest = [i for i in g.incident(cur) if i not in used]
         if loop is not None or g.nodes[cur].kind == "end" or not rest or cur in head_nodes:
             break
+        if len(rest) > 1:  # a short free stub beside the one way on (a barb's stray end) is no fork
+            on = [i for i in rest if not (g.nodes[g.other(i, cur)].kind == "end"
+                                          and g.edges[i].length < max(TRACE_STUB_PX, TRACE_STUB_HALF_WIDTHS * g.half_width))]
+            rest = on if len(on) == 1 else rest
         if len(rest) != 1:
             parts.warnings.append(_overlap_warning(g, cur, offset, comp))
             return
@@ -2016,6 +2020,10 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
                   tuple(head.tip + offset), confidence=float(head.score * conf_tail))
     parts.arrows.append((arrow, path + offset))
+
+
+TRACE_STUB_PX = 6.0  # a free end this short (px, or TRACE_STUB_HALF_WIDTHS half-widths) off a traced shaft is a stub
+TRACE_STUB_HALF_WIDTHS = 3.0
 
 
 def _tail_end(head: _Head, other: _Head) -> _Head | None:

@@ -740,3 +740,13 @@ def test_wide_v_joined_from_the_side_is_not_read_backwards(bench_backgrounds) ->
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
         assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
+
+
+def test_short_stub_beside_a_shaft_does_not_stop_the_trace(bench_backgrounds) -> None:
+    """Loose seed 27 case 2: a 4 px stub of a barb cut off by the filled-in head forks off the
+    shaft just behind it; the trace stopped there as at an overlap, and the parse without
+    blobs read a short arrow plus the shaft pointing back at its tail dot."""
+    sk = make_case(2, Style.LOOSE, bench_backgrounds, 27)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
+        assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
