@@ -1315,6 +1315,7 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     (lone_shafts: see prune)."""
     prune(g, lone_shafts)
     _drop_apex_stubs(g)
+    _split_loop_starts(g, config)
     loops = _find_loops(g, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
     _absorb_overshoots(g, loops, used)
@@ -1383,6 +1384,58 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
 # A tail ring whose skeleton closes on a thick node (where the shaft and a barb run into it)
 # loses the node's stretch of rim to the blob: it may sweep this many degrees less.
 BLOB_RING_COVERAGE_SLACK_DEG = 40.0
+
+
+LOOP_START_MIN_SHAFT = 2.0  # a stroke leaving a loop it started with runs on at least this many head lengths
+
+
+def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:
+    """Split the edges that start at a free end with a loop and run on as a shaft: an
+    unclosed circle (or tail ring) whose gap is where the shaft leaves it is one stroke with
+    the shaft, and would be traced as the shaft's first stretch. The edge is cut where it
+    comes back nearest its start having swept a circle (see _find_loops' tests), into the
+    loop and the shaft, joined at a new junction: the rim point where the shaft leaves."""
+    shaft_min = LOOP_START_MIN_SHAFT * max(14.0, 8.4 * g.half_width)
+    for i in range(len(g.edges)):
+        e = g.edges[i]
+        for end in (e.a, e.b):
+            if g.nodes[end].kind != "end" or e.a == e.b or e.length < shaft_min + 2 * math.pi * 3.0:
+                continue
+            pts = e.from_node(end)
+            k = _loop_start(pts, g.half_width, config, shaft_min)
+            if k is None:
+                continue
+            other = g.other(i, end)
+            g.nodes.append(Node("junction", pts[k].copy()))
+            j = len(g.nodes) - 1
+            g.edges[i] = Edge(end, j, pts[:k + 1])
+            g.edges.append(Edge(j, other, pts[k:]))
+            break
+
+
+def _loop_start(pts: np.ndarray, hw: float, config: KeypointConfig, shaft_min: float) -> int | None:
+    """The index where a stroke (points from its free end) comes back nearest its start
+    having swept the circle it starts with, leaving at least shaft_min px after it, or None.
+    Only the nearest points within LOOP_START_WINDOW of their neighbours on either side are
+    tried (a hand's tremor makes a nearest point of every wiggle)."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    d = np.hypot(*(pts - pts[0]).T)
+    w = LOOP_START_WINDOW
+    nearest = d <= np.lib.stride_tricks.sliding_window_view(np.pad(d, w, mode="edge"), 2 * w + 1).min(axis=1)
+    ks = np.flatnonzero(nearest & (s >= 2 * math.pi * max(3.0, 1.5 * hw)) & (s <= s[-1] - shaft_min))
+    best = None
+    for k in ks:
+        loop = pts[:k + 1]
+        if best is not None and d[k] >= d[best] or not _could_be_loop(loop, float(s[k])):
+            continue
+        fit = fit_ellipse(loop)
+        if (fit is not None and fit.residual <= 0.13 and fit.coverage_deg >= config.min_circle_coverage_deg
+                and fit.radius >= max(3.0, 1.5 * hw) and s[k] <= 1.35 * 2 * math.pi * fit.radius):
+            best = int(k)
+    return best
+
+
+LOOP_START_WINDOW = 5  # points (about px) on either side of a loop's closing point that lie no nearer its start
 
 
 def _closes_on_blob(g: Graph, edges: set[int]) -> bool:

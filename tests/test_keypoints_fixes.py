@@ -750,3 +750,44 @@ def test_short_stub_beside_a_shaft_does_not_stop_the_trace(bench_backgrounds) ->
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         assert np.hypot(*(p.points["head"] - t.points["head"])) < 8.0
         assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
+
+
+def test_unclosed_circle_whose_gap_is_where_the_shaft_leaves_is_a_circle() -> None:
+    """A circle drawn from its gap all the way round to where the shaft leaves it, outwards:
+    in the mask one stroke with the shaft, it read as one long arrow and the circle was lost.
+    (A shaft drawn on from the circle in one tangential sweep is not split like this.)"""
+    layer = np.zeros((400, 500, 4), np.uint8)
+    ink = (40, 200, 90, 255)
+    c, r = np.array([150.0, 250.0]), 60.0
+    th = np.radians(np.linspace(-50.0, 265.0, 120))  # from its gap round to where the shaft leaves
+    ring = c + r * np.stack([np.cos(th), np.sin(th)], 1)
+    cv2.polylines(layer, [np.round(ring).astype(np.int32)], False, ink, 6)
+    leave, tip = ring[-1], np.array([330.0, 60.0])
+    bend = leave + 60.0 * np.array([np.cos(th[-1]), np.sin(th[-1])])  # out from the rim first
+    shaft = np.concatenate([leave + np.linspace(0, 1, 20)[:, None] * (bend - leave),
+                            bend + np.linspace(0, 1, 40)[1:, None] * (tip - bend)])
+    cv2.polylines(layer, [np.round(shaft).astype(np.int32)], False, ink, 6)
+    d = _unit2(tip - bend)
+    for deg in (35.0, -35.0):
+        a = np.radians(deg)
+        end = tip - np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ d * 30.0
+        cv2.line(layer, tuple(np.round(tip).astype(int)), tuple(np.round(end).astype(int)), ink, 6)
+    symbols = kp.extract(layer).steps[0].symbols
+    circles = [s for s in symbols if isinstance(s, Circle)]
+    arrows = [s for s in symbols if isinstance(s, Arrow)]
+    assert len(circles) == 1 and len(arrows) == 1
+    assert np.hypot(*np.subtract(circles[0].center, c)) < 5.0 and abs(circles[0].radius - r) < 5.0
+    assert np.hypot(*np.subtract(arrows[0].tail, leave)) < 8.0
+    assert np.hypot(*np.subtract(arrows[0].head, tip)) < 6.0
+
+
+def _unit2(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def test_unclosed_circle_in_a_frame_keeps_its_arrow_tail_on_the_rim(bench_backgrounds) -> None:
+    """Loose seed 28 case 56: the same, drawn over wood; the arrow's tail went round the circle."""
+    sk = make_case(56, Style.LOOSE, bench_backgrounds, 28)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
