@@ -1386,7 +1386,7 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
 BLOB_RING_COVERAGE_SLACK_DEG = 40.0
 
 
-LOOP_START_MIN_SHAFT = 2.0  # a stroke leaving a loop it started with runs on at least this many head lengths
+LOOP_START_MIN_SHAFT = 1.0  # a stroke leaving a loop it started with runs on at least this many head lengths
 
 
 def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:

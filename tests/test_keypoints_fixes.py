@@ -786,8 +786,10 @@ def _unit2(v: np.ndarray) -> np.ndarray:
 
 
 def test_unclosed_circle_in_a_frame_keeps_its_arrow_tail_on_the_rim(bench_backgrounds) -> None:
-    """Loose seed 28 case 56: the same, drawn over wood; the arrow's tail went round the circle."""
-    sk = make_case(56, Style.LOOSE, bench_backgrounds, 28)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    """Loose seeds 28 case 56 and 30 case 57: the same, drawn over wood, the second with a shaft
+    of two head lengths; the arrow's tail went round the circle."""
+    for seed, case in ((28, 56), (30, 57)):
+        sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
+        for t, p in _all_matched(sk, kp.extract(sk.image)):
+            for key in t.points:
+                assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
