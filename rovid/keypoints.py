@@ -2037,7 +2037,8 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         rest = [i for i in g.incident(cur) if i not in used]
         if loop is not None or g.nodes[cur].kind == "end" or not rest or cur in head_nodes:
             break
-        if len(rest) > 1:  # a short free stub beside the one way on (a barb's stray end) is no fork
+        if len(rest) > 1 and sum(g.edges[i].length for i in [e] + walked) <= max(14.0, 8.4 * g.half_width):
+            # a short free stub beside the one way on, a head's length from it: a barb's stray end
             on = [i for i in rest if not (g.nodes[g.other(i, cur)].kind == "end"
                                           and g.edges[i].length < max(TRACE_STUB_PX, TRACE_STUB_HALF_WIDTHS * g.half_width))]
             rest = on if len(on) == 1 else rest
@@ -2075,7 +2076,7 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     parts.arrows.append((arrow, path + offset))
 
 
-TRACE_STUB_PX = 6.0  # a free end this short (px, or TRACE_STUB_HALF_WIDTHS half-widths) off a traced shaft is a stub
+TRACE_STUB_PX = 6.0  # a free end this short (px, or TRACE_STUB_HALF_WIDTHS half-widths) off a shaft near its head is a stub
 TRACE_STUB_HALF_WIDTHS = 3.0
 
 
