@@ -984,7 +984,8 @@ def prune(g: Graph, lone_shafts: bool = False) -> None:
     """Join junctions a few pixels apart, drop short spurs off junctions, then join edges
     through nodes left with two edges. lone_shafts: a blob's longest spur stays when the
     blob would be left with no edge (see _keep_lone_shaft)."""
-    _contract_short_links(g, max(3.0, LINK_MAX_HALF_WIDTHS * g.half_width + 1.0), max(3.0, 2.0 * g.half_width + 1.0))
+    limits = max(3.0, LINK_MAX_HALF_WIDTHS * g.half_width + 1.0), max(3.0, 2.0 * g.half_width + 1.0)
+    _contract_short_links(g, *limits)
     _merge_parallel_edges(g, max(14.0, 8.4 * g.half_width))
     spur = max(2.5, 1.6 * g.half_width)
     for _ in range(2):
@@ -999,6 +1000,14 @@ def prune(g: Graph, lone_shafts: bool = False) -> None:
             _keep_lone_shaft(g, drop, spur)
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
         _merge_pass_through(g)
+    pinhole = max(PINHOLE_MAX_PX, 2.0 * g.half_width)  # a loop this short rings a pinhole in the ink
+    if any(e.a == e.b and e.length < pinhole for e in g.edges):
+        g.edges = [e for e in g.edges if not (e.a == e.b and e.length < pinhole)]
+        _contract_short_links(g, *limits)  # the links the pinhole's junction split
+        _merge_pass_through(g)
+
+
+PINHOLE_MAX_PX = 6.0  # a self-loop shorter than this (or two half-widths) is a pinhole's skeleton, not a ring
 
 
 def _keep_lone_shaft(g: Graph, drop: set[int], spur: float) -> None:

@@ -793,3 +793,14 @@ def test_unclosed_circle_in_a_frame_keeps_its_arrow_tail_on_the_rim(bench_backgr
         for t, p in _all_matched(sk, kp.extract(sk.image)):
             for key in t.points:
                 assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_pinhole_at_a_v_apex_is_not_a_ring(bench_backgrounds) -> None:
+    """Loose seed 22 case 26: a one-pixel hole in the ink at a blue V's apex thinned into a
+    3 px loop there; the apex read as a four-way crossing (an overlap warning) and the
+    arrow was lost."""
+    sk = make_case(26, Style.LOOSE, bench_backgrounds, 22)
+    ins = kp.extract(sk.image)
+    for t, p in _all_matched(sk, ins):
+        assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
+    assert not [w for w in ins.warnings if w.code == "unseparable_overlap"]
