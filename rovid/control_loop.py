@@ -160,7 +160,10 @@ class ControlLoop:
             error.append(e)
         except DriverError as e:
             self._safe_stop()
-            error.append(MotionAborted(f"driver: {e}", "driver"))
+            if self._estop.is_set():  # pressed mid-cycle: the faulted arm refused the command before the flag was seen
+                error.append(MotionAborted(f"e-stop pressed during motion (driver: {e})", "estop"))
+            else:
+                error.append(MotionAborted(f"driver: {e}", "driver"))
         except BaseException as e:  # never leave the arm moving on a bug
             self._safe_stop()
             error.append(e)

@@ -231,6 +231,34 @@ def test_emergency_stop_mid_motion_halts_within_one_cycle() -> None:
         cell.close()
 
 
+def test_emergency_stop_between_the_flag_check_and_the_command_is_reported_as_the_estop() -> None:
+    """The e-stop pressed after the loop checked its flag and before it sent the cycle's
+    command: the faulted arm refuses the command, and the abort still names the e-stop
+    (not a driver failure)."""
+    cell = _cell()
+    try:
+        loop = _loop(cell)
+        arm = loop.arm
+        start = arm.read_state().tcp_pose
+        goal = make_pose(start[:3, :3], start[:3, 3] + [0.2, 0.1, 0])
+        send = arm.command_tcp_delta
+        calls = []
+
+        def command(delta, period):
+            calls.append(delta)
+            if len(calls) == 5:
+                loop.emergency_stop()  # as from another thread, mid-cycle
+            return send(delta, period)
+
+        arm.command_tcp_delta = command
+        with pytest.raises(MotionAborted) as aborted:
+            loop.execute([Segment((Waypoint(goal),))])
+        assert aborted.value.limit == "estop" and len(calls) == 5
+        assert not arm.read_state().accepts_motion
+    finally:
+        cell.close()
+
+
 def test_resume_after_stop_restarts_from_the_measured_pose() -> None:
     cell = _cell()
     try:
