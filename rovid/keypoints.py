@@ -1370,15 +1370,11 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
     for edges, pts, arc in cands:
         if len(pts) < 8 or not _could_be_loop(pts, arc):
             continue
-        fit = fit_ellipse(pts)
-        if fit is None or fit.residual > 0.13:
+        fit = _loop_fit(pts, arc, g.half_width)
+        if fit is None:
             continue
         slack = BLOB_RING_COVERAGE_SLACK_DEG if fit.radius < ring_max and _closes_on_blob(g, edges) else 0.0
         if fit.coverage_deg < config.min_circle_coverage_deg - slack:
-            continue
-        if fit.radius < max(3.0, 1.5 * g.half_width):
-            continue
-        if arc > 1.35 * 2 * math.pi * fit.radius:  # more than a loop's worth of stroke: not one circle
             continue
         scored.append((fit.coverage_deg - 100 * fit.residual - 0.01 * len(edges), edges, fit))
     for _, edges, fit in sorted(scored, key=lambda s: -s[0]):
@@ -1388,6 +1384,16 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
         nodes = {g.edges[i].a for i in edges} | {g.edges[i].b for i in edges}
         loops.append(_Loop(fit, edges, nodes, fit.radius < ring_max))
     return loops
+
+
+def _loop_fit(pts: np.ndarray, arc: float, hw: float) -> EllipseFit | None:
+    """The ellipse fit of a stroke (points, arc length px, pen half-width hw) that can be a
+    circle or ring whatever it sweeps: close to an ellipse, not tiny for its pen, and no more
+    than a loop's worth of stroke; else None."""
+    fit = fit_ellipse(pts)
+    if fit is None or fit.residual > 0.13 or fit.radius < max(3.0, 1.5 * hw):
+        return None
+    return None if arc > 1.35 * 2 * math.pi * fit.radius else fit  # more than a loop's worth: not one circle
 
 
 # A tail ring whose skeleton closes on a thick node (where the shaft and a barb run into it)
@@ -1437,9 +1443,8 @@ def _loop_start(pts: np.ndarray, hw: float, config: KeypointConfig, shaft_min: f
         loop = pts[:k + 1]
         if best is not None and d[k] >= d[best] or not _could_be_loop(loop, float(s[k])):
             continue
-        fit = fit_ellipse(loop)
-        if (fit is not None and fit.residual <= 0.13 and fit.coverage_deg >= config.min_circle_coverage_deg
-                and fit.radius >= max(3.0, 1.5 * hw) and s[k] <= 1.35 * 2 * math.pi * fit.radius):
+        fit = _loop_fit(loop, float(s[k]), hw)
+        if fit is not None and fit.coverage_deg >= config.min_circle_coverage_deg:
             best = int(k)
     return best
 
