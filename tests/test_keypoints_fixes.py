@@ -767,7 +767,7 @@ def test_unclosed_circle_whose_gap_is_where_the_shaft_leaves_is_a_circle() -> No
     shaft = np.concatenate([leave + np.linspace(0, 1, 20)[:, None] * (bend - leave),
                             bend + np.linspace(0, 1, 40)[1:, None] * (tip - bend)])
     cv2.polylines(layer, [np.round(shaft).astype(np.int32)], False, ink, 6)
-    d = _unit2(tip - bend)
+    d = kp._unit(tip - bend)
     for deg in (35.0, -35.0):
         a = np.radians(deg)
         end = tip - np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ d * 30.0
@@ -779,10 +779,6 @@ def test_unclosed_circle_whose_gap_is_where_the_shaft_leaves_is_a_circle() -> No
     assert np.hypot(*np.subtract(circles[0].center, c)) < 5.0 and abs(circles[0].radius - r) < 5.0
     assert np.hypot(*np.subtract(arrows[0].tail, leave)) < 8.0
     assert np.hypot(*np.subtract(arrows[0].head, tip)) < 6.0
-
-
-def _unit2(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v)
 
 
 def test_unclosed_circle_in_a_frame_keeps_its_arrow_tail_on_the_rim(bench_backgrounds) -> None:
