@@ -663,6 +663,12 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
 INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
 
 
+def _head_length(hw: float) -> float:
+    """The typical arrowhead length (px) for a pen of half-width hw: the synthesiser's and a
+    hand's, a barb's length scale."""
+    return max(14.0, 8.4 * hw)
+
+
 def _dilate_near(mask: np.ndarray, k: int) -> np.ndarray:
     """mask dilated by a (2k+1)-px ellipse, computed only around its set pixels (a thick
     part is usually a small piece of a large crop)."""
@@ -986,7 +992,7 @@ def prune(g: Graph, lone_shafts: bool = False) -> None:
     blob would be left with no edge (see _keep_lone_shaft)."""
     limits = max(3.0, LINK_MAX_HALF_WIDTHS * g.half_width + 1.0), max(3.0, 2.0 * g.half_width + 1.0)
     _contract_short_links(g, *limits)
-    _merge_parallel_edges(g, max(14.0, 8.4 * g.half_width))
+    _merge_parallel_edges(g, _head_length(g.half_width))
     spur = max(2.5, 1.6 * g.half_width)
     for _ in range(2):
         drop = set()
@@ -1016,7 +1022,7 @@ def _keep_lone_shaft(g: Graph, drop: set[int], spur: float) -> None:
     length squared, px) that would be left with no edge at all, the longest free end (when
     longer than a junction's spur, px) is its shaft and stays. (A same-hue object's blob
     next to a thin pen is far bigger than the pen's heads.)"""
-    size = max(14.0, 8.4 * g.half_width)
+    size = _head_length(g.half_width)
     for n, node in enumerate(g.nodes):
         if node.kind != "blob" or len(node.blob) > size * size:
             continue
@@ -1410,7 +1416,7 @@ def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:
     the shaft, and would be traced as the shaft's first stretch. The edge is cut where it
     comes back nearest its start having swept a circle (see _find_loops' tests), into the
     loop and the shaft, joined at a new junction: the rim point where the shaft leaves."""
-    shaft_min = LOOP_START_MIN_SHAFT * max(14.0, 8.4 * g.half_width)
+    shaft_min = LOOP_START_MIN_SHAFT * _head_length(g.half_width)
     for i in range(len(g.edges)):
         e = g.edges[i]
         for end in (e.a, e.b):
@@ -1524,7 +1530,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     painted out, must be solid and clearly wider than the pen; the tip is the corner of its
     enclosing triangle farthest along the shaft's direction of travel."""
     hw = g.half_width
-    size = max(14.0, 8.4 * hw)
+    size = _head_length(hw)
     shaft = max(inc, key=lambda i: g.edges[i].length)
     spokes = [i for i in inc if i != shaft]
     if g.edges[shaft].length < size or any(
@@ -1610,7 +1616,7 @@ def _side_joined_v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _
     The tip is the ink ahead of the apex along the V's axis, less the pen's half-width.
     """
     hw = g.half_width
-    size = max(14.0, 8.4 * hw)
+    size = _head_length(hw)
     reach = 2 * hw, max(6.0, 3 * hw)
     xy = g.nodes[n].xy
     best = None
@@ -1665,7 +1671,7 @@ def _stub_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | No
     leaves to one side (STUB_BARB_DEG), a head's length at most; the tip is the ink ahead of
     the stub's end, less the pen's half-width."""
     hw = g.half_width
-    size = max(14.0, 8.4 * hw)
+    size = _head_length(hw)
     stub, barb, shaft = sorted(inc, key=lambda i: g.edges[i].length)
     if (g.edges[stub].length > 3.0 * hw + 4.0 or g.nodes[g.other(stub, n)].kind != "end"
             or g.nodes[g.other(barb, n)].kind != "end" or g.edges[barb].length > BARB_MAX_HEADS * size):
@@ -1766,7 +1772,7 @@ def _corner_on(g: Graph, pts: np.ndarray, min_barb: float) -> tuple[int, np.ndar
     measured beyond the rounded corner over up to 3 half-widths; a barb shorter than that,
     from its free end on."""
     hw = g.half_width
-    size = max(14.0, 8.4 * hw)  # the synthesiser's and a hand's typical head length for this pen
+    size = _head_length(hw)
     skip, span = 1.5 * hw, max(5.0, 3.0 * hw)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     ks = np.flatnonzero((s >= max(0.25 * size, min_barb)) & (s <= 1.6 * size) & (s <= s[-1] - max(2.0 * hw, 4.0)))
@@ -1812,7 +1818,7 @@ def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _He
     # barbs are shorter than the shaft (when the shaft runs on into a ring or further strokes
     # its own edge may be short) and never longer than a head's barbs: a longer one is the
     # shaft going on through a thick spot
-    longest = BARB_MAX_HEADS * max(14.0, 8.4 * g.half_width)
+    longest = BARB_MAX_HEADS * _head_length(g.half_width)
     if not onward:
         longest = min(longest, 0.8 * g.edges[shaft].length)
     if any(g.edges[i].length > longest for i in barbs):
@@ -1862,7 +1868,7 @@ def _blob_shape(g: Graph, comp: np.ndarray, n: int) -> np.ndarray:
     """
     blob = g.nodes[n].blob
     h, w = comp.shape
-    m = int(math.ceil(max(14.0, 8.4 * g.half_width))) + 4
+    m = int(math.ceil(_head_length(g.half_width))) + 4
     lo, hi = blob.min(axis=0).astype(int), blob.max(axis=0).astype(int)
     window = (max(0, int(lo[0]) - m), max(0, int(lo[1]) - m), min(w, int(hi[0]) + 1 + m), min(h, int(hi[1]) + 1 + m))
     shape = _blob_shape_in(g, comp, blob, window)
@@ -1957,7 +1963,7 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
         return None  # a tail dot or a thick tail ring, not a head
-    size = max(14.0, 8.4 * g.half_width)
+    size = _head_length(g.half_width)
     if len(shape) > HEAD_MAX_AREA * size ** 2 and g.edges[edge].length < OBJECT_MAX_SHAFT * size:
         return None  # the face of a bright object of the ink's hue, a thin edge of it the "shaft"
     hull = cv2.convexHull(shape.astype(np.float32))
@@ -1998,7 +2004,7 @@ def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int], on_circles: set[
     hw = g.half_width
     lengths = [g.edges[i].length for i in inc]
     dirs = [_direction_at(g.edges[i].from_node(n), 2 * hw, max(6.0, 3 * hw)) for i in inc]
-    longest = BARB_MAX_HEADS * max(14.0, 8.4 * hw)
+    longest = BARB_MAX_HEADS * _head_length(hw)
     best = None
     for s in range(3):
         barbs = [i for i in range(3) if i != s]
@@ -2051,7 +2057,7 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         rest = [i for i in g.incident(cur) if i not in used]
         if loop is not None or g.nodes[cur].kind == "end" or not rest or cur in head_nodes:
             break
-        if len(rest) > 1 and sum(g.edges[i].length for i in [e] + walked) <= max(14.0, 8.4 * g.half_width):
+        if len(rest) > 1 and sum(g.edges[i].length for i in [e] + walked) <= _head_length(g.half_width):
             # a short free stub beside the one way on, a head's length from it: a barb's stray end
             on = [i for i in rest if not (g.nodes[g.other(i, cur)].kind == "end"
                                           and g.edges[i].length < max(TRACE_STUB_PX, TRACE_STUB_HALF_WIDTHS * g.half_width))]
@@ -2128,7 +2134,7 @@ def _tail_point(g: Graph, comp: np.ndarray, n: int, pts: np.ndarray, loop: _Loop
         return (loop.fit.center.copy(), 1.0) if loop.ring else (node.xy.copy(), 1.0)
     if node.kind == "blob":
         shape = _blob_shape(g, comp, n)
-        large = len(shape) > HEAD_MAX_AREA * max(14.0, 8.4 * g.half_width) ** 2
+        large = len(shape) > HEAD_MAX_AREA * _head_length(g.half_width) ** 2
         return shape.mean(axis=0), OBJECT_TAIL_CONFIDENCE if large else 1.0
     back = _unit(pts[0] - pts[min(len(pts) - 1, max(2, int(3 * g.half_width)))])
     reach = march_to_edge(comp, node.xy, back, 3 * g.half_width + 4)
@@ -2443,7 +2449,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
             cues.update(_symbol_cues(parts, len(circles)))
         arrows += parts.arrows
         if rgb is not None:
-            shortest.update({id(a): max(14.0, 8.4 * parts.half_width) for a, _ in parts.arrows})
+            shortest.update({id(a): _head_length(parts.half_width) for a, _ in parts.arrows})
         circles += parts.circles
         warnings += parts.warnings
         warnings += _headless_warnings(parts, entry, config)
