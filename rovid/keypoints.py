@@ -587,9 +587,11 @@ def thin_all(masks: Sequence[np.ndarray]) -> list[np.ndarray]:
     touch one another."""
     if len(masks) < 2:
         return [thin(m) for m in masks]
-    height = max(m.shape[0] for m in masks)
-    row = thin(np.hstack([np.pad(m, ((0, height - m.shape[0]), (0, 0))) for m in masks]))
-    cuts = np.cumsum([0] + [m.shape[1] for m in masks])
+    cuts = np.cumsum([0] + [m.shape[1] for m in masks]).tolist()
+    row = np.zeros((max(m.shape[0] for m in masks), cuts[-1]), np.uint8)
+    for m, a, b in zip(masks, cuts[:-1], cuts[1:]):
+        row[:m.shape[0], a:b] = m
+    row = thin(row)
     return [row[:m.shape[0], a:b] for m, a, b in zip(masks, cuts[:-1], cuts[1:])]
 
 
