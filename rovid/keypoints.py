@@ -790,14 +790,19 @@ def _apart(obj: np.ndarray, ink: np.ndarray) -> bool:
     return float(np.linalg.norm(ink - obj)) >= INK_OBJECT_RGB_DISTANCE and _duller(obj, ink)
 
 
+OBJECT_DARKER_LEVELS = 15.0  # an object is at least this much darker (8-bit HSV value) than ink ...
+OBJECT_DULLER_SATURATION = 0.15  # ... or at least this much less saturated
+
+
 def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
     """Whether an RGB colour is darker or less saturated than the ink's: objects in room
-    light are; a head seen against the blended edges of a thin shaft is not."""
+    light are (a deep blue block under a blue pen is darker, if not duller); a head seen
+    against the blended edges of a thin shaft is not."""
     def sv(c: np.ndarray) -> tuple[float, float]:
         hi, lo = float(c.max()), float(c.min())
         return (hi - lo) / max(hi, 1.0), hi
     (s_obj, v_obj), (s_ink, v_ink) = sv(obj), sv(ink)
-    return v_obj < v_ink - 25.0 or s_obj < s_ink - 0.15
+    return v_obj < v_ink - OBJECT_DARKER_LEVELS or s_obj < s_ink - OBJECT_DULLER_SATURATION
 
 
 def build_graph(comp: np.ndarray, hw: float, blobs: bool = True, dt: np.ndarray | None = None,
@@ -1232,12 +1237,13 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # the anti-aliased edge between two background colours (red on white reads pink)
     parts = _parse_strokes(comp, dt, hw, offset, config)
     parts.half_width = hw
-    if rgb is not None and hw >= SPECKLE_MIN_HW and _troubles(parts, config):
-        # a stroke across a dull object of its hue, whose speckle clings to it as spurs?
+    if rgb is not None and hw >= SPECKLE_MIN_HW and (_troubles(parts, config) or (_unread(parts) and hw >= UNREAD_RETRY_MIN_HW)):
+        # a stroke across a dull object of its hue, whose speckle clings to it as spurs (or
+        # hides the stroke: nothing was read)?
         clean = drop_dull_speckle(comp, rgb, dt, hw, config.min_ink_area_px)
         if clean is not comp:
             alt = _parse_strokes(clean, cv2.distanceTransform(clean, cv2.DIST_L2, 5), hw, offset, config)
-            if _troubles(alt, config) < _troubles(parts, config):
+            if (_troubles(alt, config), _unread(alt)) < (_troubles(parts, config), _unread(parts)):
                 parts = alt
                 parts.half_width = hw
     sure = [a.confidence for a, _ in parts.arrows] + [c.confidence for c in parts.circles]
@@ -1283,6 +1289,14 @@ def _troubles(parts: _Parts, config: KeypointConfig) -> int:
     a shaft that nothing claimed (headless arrows)."""
     long = sum(1 for pts in parts.leftovers if float(np.hypot(*np.diff(pts, axis=0).T).sum()) >= 2 * config.digit_max_size_px)
     return len(parts.warnings) + long
+
+
+UNREAD_RETRY_MIN_HW = 3.0  # a component read as nothing is parsed again without speckle only at this half-width (px) and up
+
+
+def _unread(parts: _Parts) -> bool:
+    """Whether a component's parse read its strokes as nothing at all."""
+    return bool(parts.leftovers) and not parts.arrows and not parts.circles
 
 
 def _parse_strokes(comp: np.ndarray, dt: np.ndarray, hw: float, offset: np.ndarray, config: KeypointConfig) -> _Parts:

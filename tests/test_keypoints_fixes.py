@@ -800,3 +800,17 @@ def test_pinhole_at_a_v_apex_is_not_a_ring(bench_backgrounds) -> None:
     for t, p in _all_matched(sk, ins):
         assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
     assert not [w for w in ins.warnings if w.code == "unseparable_overlap"]
+
+
+# Benchmark cases that failed before: a stroke across a dull object of its hue whose parse
+# read nothing at all (no trouble counted, so the object's speckle was never dropped); a V
+# whose barb runs into a deep blue block, darker than the ink by less than 25 levels and
+# more saturated (it was not taken for an object).
+OBJECT_CASES = [(59, "loose", 26), (55, "loose", 4)]
+
+
+@pytest.mark.parametrize("seed,style,index", OBJECT_CASES)
+def test_strokes_over_same_hue_objects_now_match_every_symbol(bench_backgrounds, seed: int, style: str,
+                                                              index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    _all_matched(sk, kp.extract(sk.image))
