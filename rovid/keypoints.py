@@ -2268,7 +2268,7 @@ class _StrokeEnd:
     comp: int
 
 
-def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, found: list | None = None) -> np.ndarray:
+def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, found: tuple | None = None) -> np.ndarray:
     """The mask with the gaps of broken thin strokes drawn in (a new array), or mask itself
     when there are none.
 
@@ -2278,11 +2278,10 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
     high that is not the fringe of another colour (others: the other colours' masks): the
     blend at the edges of a blue stroke over red reads pink, in pieces that must stay apart.
     Two pieces that each fall short of min_size may join each other across a short gap when
-    together they span it (see _paired_pieces).
+    together they span it (see _paired_pieces). found: the mask's contours, as ink_components
+    takes them, when already known.
     """
-    all_contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if found is not None:
-        found.append((all_contours, hierarchy))
+    all_contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE) if found is None else found
     if hierarchy is None:
         return mask
     holes: dict[int, list[np.ndarray]] = {}
@@ -2435,6 +2434,146 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
     return out
 
 
+# A pen of 2-4 px is mostly blend: its pixels lie between the ink's colour and the
+# background's, and over wood a green pen's blend reads yellow, outside its hue family, so
+# the mask keeps dashes. From such thin ink the mask grows, UNMIX_REACH_PX a step, through
+# pixels that unmix as ink against their local background (the median of eight pixels
+# UNMIX_SAMPLE_PX around, one per compass direction: the pen crosses at most two of them):
+# at least UNMIX_MIN_ALPHA of the way from the background to a reference colour of the
+# ink (about half covered, so the grown stroke is no wider than the pen), and within
+# UNMIX_MAX_RESIDUAL (8-bit RGB) of that line.
+UNMIX_MAX_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are thin
+UNMIX_MIN_DASH_PX = 4  # ... at least this long (px)
+UNMIX_MAX_DASH_WIDTH_PX = 2.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
+UNMIX_REACH_PX = 2
+UNMIX_STEPS = 12
+UNMIX_SAMPLE_PX = 7
+UNMIX_MIN_ALPHA = 0.45
+UNMIX_MAX_ALPHA = 1.3
+UNMIX_MAX_RESIDUAL = 28.0
+UNMIX_MIN_CONTRAST = 80.0  # the ink and its background at least this far apart (8-bit RGB)
+UNMIX_OTHERS_CLEAR_PX = 6  # ink grows no nearer than this to other colours' ink (JPEG rings it with its complement)
+
+
+def _ring_offsets(r: int) -> np.ndarray:
+    """(dy, dx) of eight pixels about r px from a centre, one per compass direction."""
+    d = int(round(r / math.sqrt(2.0)))
+    return np.array([(-r, 0), (r, 0), (0, -r), (0, r), (-d, -d), (-d, d), (d, -d), (d, d)])
+
+
+_UNMIX_SAMPLES = _ring_offsets(UNMIX_SAMPLE_PX)
+_UNMIX_STEP = np.array([(dy, dx) for dy in range(-UNMIX_REACH_PX, UNMIX_REACH_PX + 1)
+                        for dx in range(-UNMIX_REACH_PX, UNMIX_REACH_PX + 1) if dy or dx])
+
+
+# Batcher's odd-even merge sort of eight values: 19 compare-exchanges
+_SORT8 = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (1, 2), (5, 6),
+          (0, 4), (3, 7), (1, 5), (2, 6), (1, 4), (3, 6), (2, 4), (3, 5), (3, 4))
+
+
+def _median8(samples: np.ndarray) -> np.ndarray:
+    """The elementwise median (float32) of eight arrays stacked on the first axis: a sorting
+    network of minima and maxima, many times faster than np.median over so short an axis."""
+    x = list(samples)
+    for i, j in _SORT8:
+        x[i], x[j] = np.minimum(x[i], x[j]), np.maximum(x[i], x[j])
+    return (x[3].astype(np.float32) + x[4]) * np.float32(0.5)
+
+
+def _unmix(pix: np.ndarray, bg: np.ndarray, entry: PaletteEntry) -> np.ndarray:
+    """Which of the pixels (N x 3, 8-bit RGB as floats) are ink blended with the background
+    behind each (N x 3): along the line from it to one of the entry's reference colours, at
+    least UNMIX_MIN_ALPHA of the way and within UNMIX_MAX_RESIDUAL of the line."""
+    d = pix - bg
+    ink = np.zeros(len(pix), bool)
+    for ref in entry.references:
+        to_ink = np.float32(ref) - bg
+        n2 = np.einsum("ij,ij->i", to_ink, to_ink)
+        alpha = np.einsum("ij,ij->i", d, to_ink) / np.maximum(n2, 1.0)
+        r = d - alpha[:, None] * to_ink
+        ink |= ((n2 >= UNMIX_MIN_CONTRAST ** 2) & (alpha >= UNMIX_MIN_ALPHA) & (alpha <= UNMIX_MAX_ALPHA)
+                & (np.einsum("ij,ij->i", r, r) <= UNMIX_MAX_RESIDUAL ** 2))
+    return ink
+
+
+def _dash_like(contour: np.ndarray) -> bool:
+    """Whether an outer contour can be a piece of a thin pen's stroke: at least
+    UNMIX_MIN_DASH_PX long, no wider on average than UNMIX_MAX_MEAN_WIDTH_PX, and line-like
+    (its enclosed area at most UNMIX_MAX_DASH_WIDTH_PX times its length: a speck of texture
+    is as wide as long)."""
+    _, _, w, h = cv2.boundingRect(contour)
+    length = max(w, h)
+    if length < UNMIX_MIN_DASH_PX:
+        return False
+    area = cv2.contourArea(contour)
+    return area <= UNMIX_MAX_DASH_WIDTH_PX * length and 2.0 * area <= UNMIX_MAX_MEAN_WIDTH_PX * cv2.arcLength(contour, True)
+
+
+def dash_pieces(found: tuple) -> list[np.ndarray]:
+    """The outer contours, among a mask's (cv2.findContours with RETR_CCOMP), of the pieces
+    that look like a thin pen's dashes (see _dash_like)."""
+    contours, hierarchy = found
+    if hierarchy is None:
+        return []
+    return [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0 and len(c) >= 3 and _dash_like(c)]
+
+
+def unmix_thin_ink(mask: np.ndarray, rgb: np.ndarray, entry: PaletteEntry, others: np.ndarray | None,
+                   pieces: list[np.ndarray] | None = None) -> np.ndarray:
+    """The mask with thin strokes' blended pixels added (a new array), or mask itself.
+
+    The ink grows from the thin pieces (outer contours of pieces of the mask; by default its
+    own dash_pieces), UNMIX_REACH_PX a step for up to UNMIX_STEPS steps, through pixels that
+    unmix as ink (see _unmix), and no nearer than UNMIX_OTHERS_CLEAR_PX to the other colours'
+    ink (others), whose blended and JPEG-ringed edges are no ink of this colour."""
+    thin = dash_pieces(cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)) if pieces is None else pieces
+    if not thin:
+        return mask
+    h, w = mask.shape
+    boxes = np.array([cv2.boundingRect(c) for c in thin])
+    pad = UNMIX_REACH_PX * UNMIX_STEPS + 1
+    x0, y0 = (int(v) for v in np.maximum(boxes[:, :2].min(axis=0) - pad, 0))
+    x1 = min(int((boxes[:, 0] + boxes[:, 2]).max()) + pad, w)
+    y1 = min(int((boxes[:, 1] + boxes[:, 3]).max()) + pad, h)
+    inked = mask[y0:y1, x0:x1]
+    seeds = np.zeros(inked.shape, np.uint8)
+    cv2.drawContours(seeds, thin, -1, 1, -1, offset=(-x0, -y0))
+    seeds &= inked
+    tested = inked.copy()
+    if others is not None:
+        cv2.bitwise_or(tested, cv2.dilate(others[y0:y1, x0:x1], np.ones((2 * UNMIX_OTHERS_CLEAR_PX + 1,) * 2, np.uint8)), dst=tested)
+    ch, cw = inked.shape
+    stamp = np.empty((ch, cw), np.int64)
+    ys, xs = np.nonzero(seeds)
+    added: list[np.ndarray] = []
+    for _ in range(UNMIX_STEPS):
+        ny, nx = (ys[:, None] + _UNMIX_STEP[:, 0]).ravel(), (xs[:, None] + _UNMIX_STEP[:, 1]).ravel()
+        inside = (ny >= 0) & (ny < ch) & (nx >= 0) & (nx < cw)
+        flat = ny[inside] * cw + nx[inside]
+        flat = flat[tested.ravel()[flat] == 0]
+        if not len(flat):
+            break
+        order = np.arange(len(flat))
+        stamp.ravel()[flat] = order
+        flat = flat[stamp.ravel()[flat] == order]  # each pixel once (the last write of it wins)
+        tested.ravel()[flat] = 1
+        ys, xs = flat // cw + y0, flat % cw + x0
+        sy = np.clip(ys + _UNMIX_SAMPLES[:, :1], 0, h - 1)
+        sx = np.clip(xs + _UNMIX_SAMPLES[:, 1:], 0, w - 1)
+        bg = _median8(rgb[sy, sx])
+        ink = _unmix(rgb[ys, xs].astype(np.float32), bg, entry)
+        if not ink.any():
+            break
+        added.append(flat[ink])
+        ys, xs = ys[ink] - y0, xs[ink] - x0
+    if not added:
+        return mask
+    flat = np.concatenate(added)
+    out = mask.copy()
+    out[flat // cw + y0, flat % cw + x0] = 1
+    return out
+
+
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
                   rgb: np.ndarray | None = None, others: np.ndarray | None = None
                   ) -> tuple[list[Symbol], list[KeypointWarning]]:
@@ -2444,14 +2583,18 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     circles: list[Circle] = []
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
-    found: list = []  # the mask's contours, for ink_components when bridging leaves it as it is
+    found = None  # the mask's contours, while they are known (see ink_components)
     shortest: dict[int, float] = {}  # per arrow (by id), the least length of a drawn one (raster input)
     cues: dict[int, np.ndarray] = {}  # per arrow (by id) and circle (by index), ink_check's cues (raster input)
     if rgb is not None:
+        found = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
         bridged = bridge_gaps(mask, others, config.digit_max_size_px, found)
-        if bridged is not mask:
-            mask, found = bridged, []
-    for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px, found=found[0] if found else None):
+        grown = unmix_thin_ink(bridged, rgb, entry, others, dash_pieces(found))
+        if grown is not bridged:  # unmixing may leave gaps that bridging can cross now
+            grown = bridge_gaps(grown, others, config.digit_max_size_px)
+        if grown is not mask:
+            mask, found = grown, None
+    for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px, found=found):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:
             small.append((region, comp))

@@ -3,7 +3,8 @@ tail ring, a V whose barb runs back along the shaft, exact sketch layers at any 
 benchmark's input forms, thin strokes broken by JPEG blending, and thick spots mid-shaft;
 V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging, tail dots
 run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases,
-strokes read as nothing (warned about)."""
+strokes read as nothing (warned about); thin pens unmixed from their background, strokes over
+same-hue objects read as nothing or only darker than the ink."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import pytest
 
 import rovid.keypoints as kp
 from rovid import head_tips, ink_check
-from rovid.instruction import Arrow, Circle, ImageFormatError, Instruction, KeypointError
+from rovid.instruction import DEFAULT_PALETTE, Arrow, Circle, ImageFormatError, Instruction, KeypointError
 from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
 
@@ -800,6 +801,60 @@ def test_pinhole_at_a_v_apex_is_not_a_ring(bench_backgrounds) -> None:
     for t, p in _all_matched(sk, ins):
         assert np.hypot(*(p.points["tail"] - t.points["tail"])) < 8.0
     assert not [w for w in ins.warnings if w.code == "unseparable_overlap"]
+
+
+def _wood(w: int = 320, h: int = 240) -> np.ndarray:
+    """An orange wood-like background: horizontal bands and a little noise."""
+    rng = np.random.default_rng(0)
+    band = np.sin(np.arange(h) / 9.0)[:, None, None]
+    wood = np.array([190.0, 110.0, 50.0]) + np.array([12.0, 8.0, 0.0]) * band + np.zeros((h, w, 3))
+    return np.clip(wood + rng.normal(0.0, 3.0, wood.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("pen", [2.0, 2.5])
+def test_a_thin_pen_whose_blend_leaves_its_hue_family_is_unmixed_back_into_one_stroke(pen: float) -> None:
+    """A 2-2.5 px green pen over wood reads yellow where it blends, so the mask keeps dashes;
+    unmixed against the wood, the blended pixels join them into one stroke, none off the pen."""
+    sk = draw_sketch(_wood(), [[ArrowSpec((40.0, 200.0), (280.0, 60.0))]],
+                     DrawOptions(style=Style.LOOSE, stroke_width_px=pen), seed=3, jpeg_quality=75)
+    mask = kp.load_masks(sk.image).masks["green"].copy()
+    assert cv2.connectedComponents(mask)[0] - 1 >= 4
+    grown = kp.unmix_thin_ink(mask, sk.image, DEFAULT_PALETTE.entry("green"), None)
+    assert cv2.connectedComponents(grown)[0] - 1 <= 2
+    assert not np.any(grown < mask)
+    pen_area = cv2.dilate((sk.layer[..., 3] > 0).astype(np.uint8), np.ones((3, 3), np.uint8))
+    assert not np.any((grown > mask) & (pen_area == 0))
+
+
+def test_unmixing_leaves_wide_pens_and_other_colours_edges_alone() -> None:
+    """A wide pen is no thin ink: nothing to grow. A thin piece beside another colour's ink
+    does not grow along that ink (its edge rings and blends toward every hue)."""
+    wide = draw_sketch(_wood(), [[ArrowSpec((40.0, 200.0), (280.0, 60.0))]],
+                       DrawOptions(style=Style.LOOSE, stroke_width_px=9.0), seed=3, jpeg_quality=75)
+    mask = kp.load_masks(wide.image).masks["green"].copy()
+    assert kp.unmix_thin_ink(mask, wide.image, DEFAULT_PALETTE.entry("green"), None) is mask
+    thin = draw_sketch(_wood(), [[ArrowSpec((40.0, 200.0), (280.0, 60.0))]],
+                       DrawOptions(style=Style.LOOSE, stroke_width_px=2.0), seed=3, jpeg_quality=75)
+    mask = kp.load_masks(thin.image).masks["green"].copy()
+    everywhere = np.ones_like(mask)
+    assert kp.unmix_thin_ink(mask, thin.image, DEFAULT_PALETTE.entry("green"), everywhere) is mask
+
+
+def test_median_of_eight_by_sorting_network_is_the_median() -> None:
+    rng = np.random.default_rng(7)
+    samples = rng.integers(0, 256, (8, 500, 3)).astype(np.uint8)
+    assert np.array_equal(kp._median8(samples), np.median(samples.astype(np.float32), axis=0))
+
+
+def test_thin_pen_over_wood_is_read_after_unmixing(bench_backgrounds) -> None:
+    """Loose seed 58 case 29: 2.2 px pens over procedural wood. The green arrow's mask was a
+    row of dashes too short to bridge, and nothing at all was read in the frame; unmixed,
+    the green arrow is read, tail and head."""
+    sk = make_case(29, Style.LOOSE, bench_backgrounds, 58)
+    ins = kp.extract(sk.image)
+    truth = [t for t in _items(sk.truth) if t.step == 1]
+    pred = [p for p in _items(ins) if p.step == 1]
+    assert len(_match(truth, pred)) == len(truth) == len(pred) == 1
 
 
 # Benchmark cases that failed before: a stroke across a dull object of its hue whose parse
