@@ -5,8 +5,10 @@ Three inputs: (a) a camera frame with the sketch drawn onto it (PNG/JPEG, RGB or
 {"width", "height", "strokes": [{"color": [r, g, b], "width": px, "points": [[x, y, t], ...]}]}
 on a canvas of at most MAX_CANVAS_PX a side and MAX_CANVAS_PIXELS in all.
 Each is reduced to one binary ink mask per palette colour (hue families for (a), the alpha
-channel for (b), the strokes rasterised exactly for (c)); every mask is then parsed the same
-way: skeleton -> graph of stroke pieces -> circles, heads, shafts, digits.
+channel for (b), the strokes rasterised exactly for (c)); on a frame, thin pens broken by
+their blend with the background are bridged and unmixed back into whole strokes. Every
+mask is then parsed the same way: skeleton -> graph of stroke pieces -> circles, heads,
+shafts, digits.
 
 Pixels: x right, y down; a pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is (i+.5, j+.5).
 """
