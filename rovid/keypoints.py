@@ -2374,12 +2374,15 @@ def _thin_enough(contour: np.ndarray, holes: Sequence[np.ndarray] = ()) -> bool:
     BRIDGE_MIN_SKELETON_PX or more long, and its mean width (twice its ink area over its
     perimeter, px) at most twice a thin pen's."""
     _, _, w, h = cv2.boundingRect(contour)
-    if max(w, h) < BRIDGE_MIN_SKELETON_PX:
-        return False
+    return max(w, h) >= BRIDGE_MIN_SKELETON_PX and _mean_width(contour, holes) <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1)
+
+
+def _mean_width(contour: np.ndarray, holes: Sequence[np.ndarray] = ()) -> float:
+    """The mean width (px) of the ink inside an outer contour, less its holes: twice its
+    area over its perimeter."""
     area = cv2.contourArea(contour) - sum(cv2.contourArea(c) for c in holes)
     perimeter = cv2.arcLength(contour, True) + sum(cv2.arcLength(c, True) for c in holes)
-    mean_width = 2.0 * area / max(perimeter, 1.0)
-    return mean_width <= 2.0 * (2 * BRIDGE_MAX_HALF_WIDTH_PX + 1)
+    return 2.0 * area / max(perimeter, 1.0)
 
 
 def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:
@@ -2507,8 +2510,7 @@ def _dash_like(contour: np.ndarray) -> bool:
     length = max(w, h)
     if length < UNMIX_MIN_DASH_PX:
         return False
-    area = cv2.contourArea(contour)
-    return area <= UNMIX_MAX_DASH_WIDTH_PX * length and 2.0 * area <= UNMIX_MAX_MEAN_WIDTH_PX * cv2.arcLength(contour, True)
+    return cv2.contourArea(contour) <= UNMIX_MAX_DASH_WIDTH_PX * length and _mean_width(contour) <= UNMIX_MAX_MEAN_WIDTH_PX
 
 
 def dash_pieces(found: tuple) -> list[np.ndarray]:
