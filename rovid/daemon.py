@@ -368,8 +368,8 @@ class Daemon:
                 with self._lock:
                     self._jobs[job.job_id] = job
                 log.info("job %s started on arm(s) %s", job.job_id, ",".join(pipeline.arms))
+                self._status()  # before the thread starts: a short job could finish first and the line skip it
                 job.thread.start()
-                self._status()
 
     def _default_planner(self) -> str:
         """A job with planner null: the VLM where one is configured, else the symbolic planner."""
