@@ -2187,6 +2187,14 @@ def _overlap_warning(g: Graph, n: int, offset: np.ndarray, comp: np.ndarray) -> 
 # ---------------------------------------------------------------- steps
 
 
+def outer_contours(found: tuple) -> list[np.ndarray]:
+    """The outer contours (not holes) of a mask's cv2.findContours with RETR_CCOMP."""
+    contours, hierarchy = found
+    if hierarchy is None:
+        return []
+    return [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0]
+
+
 def ink_components(mask: np.ndarray, min_area: int, border: int = 3, found: tuple | None = None):
     """Each 8-connected component of a 0/1 mask with at least min_area pixels, as
     (x, y, w, h, crop): its bounding box and a 0/1 crop of it alone with a zero border.
@@ -2195,10 +2203,7 @@ def ink_components(mask: np.ndarray, min_area: int, border: int = 3, found: tupl
     then labelled inside its own box only. found: the mask's contours and hierarchy when
     already known (cv2.findContours with RETR_CCOMP, CHAIN_APPROX_SIMPLE).
     """
-    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE) if found is None else found
-    if hierarchy is None:
-        return
-    outer = [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0]  # not holes
+    outer = outer_contours(cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE) if found is None else found)
     for contour in sorted(outer, key=lambda c: (int(c[0, 0, 1]), int(c[0, 0, 0]))):  # raster order
         x, y, w, h = cv2.boundingRect(contour)
         if w * h < min_area:
@@ -2516,10 +2521,7 @@ def _dash_like(contour: np.ndarray) -> bool:
 def dash_pieces(found: tuple) -> list[np.ndarray]:
     """The outer contours, among a mask's (cv2.findContours with RETR_CCOMP), of the pieces
     that look like a thin pen's dashes (see _dash_like)."""
-    contours, hierarchy = found
-    if hierarchy is None:
-        return []
-    return [c for c, (_, _, _, parent) in zip(contours, hierarchy[0]) if parent < 0 and len(c) >= 3 and _dash_like(c)]
+    return [c for c in outer_contours(found) if len(c) >= 3 and _dash_like(c)]
 
 
 def unmix_thin_ink(mask: np.ndarray, rgb: np.ndarray, entry: PaletteEntry, others: np.ndarray | None,
