@@ -1347,7 +1347,7 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     """Arrows, circles, leftovers and warnings of one component's stroke graph, into parts
     (lone_shafts: see prune)."""
     prune(g, lone_shafts)
-    _drop_apex_stubs(g)
+    _drop_apex_stubs(g, comp)
     _split_loop_starts(g, config)
     loops = _find_loops(g, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
@@ -1719,10 +1719,12 @@ CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a c
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
 
 
-def _drop_apex_stubs(g: Graph) -> None:
+def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
     """At a junction of a free barb, a shaft and a short free stub, the stub is the apex of a
     V whose other barb merged with the shaft: drop it and join barb and shaft, so that the
-    corner head finder sees one stroke turning back at the apex."""
+    corner head finder sees one stroke turning back at the apex. (Unless the three edges
+    already make an open V: a small V whose shaft meets it at the apex has two short barbs,
+    the shorter no longer than a stub.)"""
     stub = 3.0 * g.half_width + 4.0
     drop = set()
     for n, node in enumerate(g.nodes):
@@ -1737,7 +1739,7 @@ def _drop_apex_stubs(g: Graph) -> None:
         if g.nodes[g.other(inc[1], n)].kind != "end" and g.nodes[g.other(inc[2], n)].kind != "end":
             continue
         d1, d2 = (_direction_at(g.edges[i].from_node(n), g.half_width, max(6.0, 3 * g.half_width)) for i in inc[1:])
-        if float(np.dot(d1, d2)) >= math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
+        if float(np.dot(d1, d2)) >= math.cos(math.radians(CORNER_MAX_SPREAD_DEG)) and _v_head(g, comp, n, inc) is None:
             drop.add(inc[0])
     if drop:
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]

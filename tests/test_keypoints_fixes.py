@@ -869,3 +869,13 @@ def test_strokes_over_same_hue_objects_now_match_every_symbol(bench_backgrounds,
                                                               index: int) -> None:
     sk = make_case(index, Style(style), bench_backgrounds, seed)
     _all_matched(sk, kp.extract(sk.image))
+
+
+def test_small_v_met_at_its_apex_keeps_its_shorter_barb(bench_backgrounds) -> None:
+    """Loose seed 57 case 34: a thin pen's small V (barbs 9 and 12 px) whose shaft meets it at
+    the apex; the shorter barb, no longer than an apex stub, was dropped as one, the V read
+    as a corner, and the arrow pointed back at its tail dot."""
+    sk = make_case(34, Style.LOOSE, bench_backgrounds, 57)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
