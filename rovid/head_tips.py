@@ -13,6 +13,12 @@ of scale-free features, and the best-scoring corner is the tip:
         head with that tip points) and the tangent at the corner of the circle through the
         shaft's far end, the join and the corner.
 
+Where the runner-up corner scores within TIP_MIN_MARGIN of the best (a nearly equilateral
+head whose shaft joins it at a base corner: the other two corners are about equally far and
+fit a shaft curving on about as well), the two are a coin toss on held-out sketches, and the
+tip is put between them (tip_point): half a side from either, not a side off for one time
+in two.
+
 The keypoint module asks for a tip only where the head fills its enclosing triangle
 (keypoints.FILLED_HEAD_MIN_FILL); a small V closed up by a wide pen fills less, and its shaft
 may join it at the tip. TIP_COEFFICIENTS were fitted (fit_coefficients) on the corners
@@ -70,9 +76,27 @@ def corner_features(verts: np.ndarray, shaft: np.ndarray) -> np.ndarray:
     return out
 
 
+TIP_MIN_MARGIN = 0.3  # a score margin below which the best corner was the tip 8 times in 17 (held-out synthetic heads)
+
+
+def corner_scores(verts: np.ndarray, shaft: np.ndarray, coefficients: np.ndarray = TIP_COEFFICIENTS) -> np.ndarray:
+    """(3,) scores of the corners of verts (3, 2) as the head's tip (higher is likelier)."""
+    return corner_features(verts, shaft) @ coefficients
+
+
 def tip_corner(verts: np.ndarray, shaft: np.ndarray, coefficients: np.ndarray = TIP_COEFFICIENTS) -> int:
     """Index of the corner of verts (3, 2) that is the head's tip."""
-    return int(np.argmax(corner_features(verts, shaft) @ coefficients))
+    return int(np.argmax(corner_scores(verts, shaft, coefficients)))
+
+
+def tip_point(verts: np.ndarray, shaft: np.ndarray) -> np.ndarray:
+    """The head's tip (px): its best-scoring corner, or the midpoint of the two best where
+    they score within TIP_MIN_MARGIN of each other."""
+    scores = corner_scores(verts, shaft)
+    best, second = np.argsort(-scores)[:2]
+    if scores[best] - scores[second] < TIP_MIN_MARGIN:
+        return (verts[best] + verts[second]) / 2.0
+    return verts[best].astype(np.float64)
 
 
 # ---------------------------------------------------------------- training
@@ -82,7 +106,7 @@ def harvest(seeds: Iterable[int], cases: int) -> tuple[np.ndarray, np.ndarray]:
     """Corner features (M, 3, F) and the true tip's corner (M,) of every filled triangle whose
     tip the keypoint pipeline asks for while it reads `cases` synthetic Geometric benchmark
     sketches per seed (on procedural backgrounds); a triangle with no true tip near a corner
-    (a tail dot read as a head) is left out. The pipeline runs as it is, with tip_corner and
+    (a tail dot read as a head) is left out. The pipeline runs as it is, with corner_scores and
     parse_component wrapped to note each triangle and the crop it lies in."""
     import sys
     from unittest import mock
@@ -94,19 +118,19 @@ def harvest(seeds: Iterable[int], cases: int) -> tuple[np.ndarray, np.ndarray]:
 
     offsets: list[np.ndarray] = []  # of the crop being parsed, in image pixels
     seen: list[tuple[np.ndarray, np.ndarray]] = []  # (corners in image pixels, features)
-    real_tip, real_parse = tip_corner, kp.parse_component
+    real_scores, real_parse = corner_scores, kp.parse_component
 
     def parse(comp: np.ndarray, offset: np.ndarray, *args, **kwargs):
         offsets.append(offset)
         return real_parse(comp, offset, *args, **kwargs)
 
-    def record(verts: np.ndarray, shaft: np.ndarray, coefficients: np.ndarray = TIP_COEFFICIENTS) -> int:
+    def record(verts: np.ndarray, shaft: np.ndarray, coefficients: np.ndarray = TIP_COEFFICIENTS) -> np.ndarray:
         seen.append((verts + offsets[-1], corner_features(verts, shaft)))
-        return real_tip(verts, shaft, coefficients)
+        return real_scores(verts, shaft, coefficients)
 
     X, y = [], []
     backgrounds = [ProceduralClutter()]
-    with mock.patch.object(kp, "parse_component", parse), mock.patch.object(sys.modules[__name__], "tip_corner", record):
+    with mock.patch.object(kp, "parse_component", parse), mock.patch.object(sys.modules[__name__], "corner_scores", record):
         for seed in seeds:
             for i in range(cases):
                 sketch = make_case(i, Style.GEOMETRIC, backgrounds, seed)

@@ -1975,10 +1975,10 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     """A thick end that is not round: a filled triangle, or a small V closed up by a wide pen.
 
     The tip of a convex head that fills its enclosing triangle (a filled triangle) is the
-    corner head_tips.tip_corner scores best (far from where the shaft joins, and where a
-    shaft curving on as it came would arrive); of one filling it less, the ink nearest the
-    corner farthest along the shaft's direction of travel; of a concave one, the ink farthest
-    forward, less the pen's half-width.
+    corner head_tips scores best (far from where the shaft joins, and where a shaft curving
+    on as it came would arrive), or the point between two that score about the same; of one
+    filling it less, the ink nearest the corner farthest along the shaft's direction of
+    travel; of a concave one, the ink farthest forward, less the pen's half-width.
     """
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
@@ -1999,7 +1999,7 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         triangular = float(np.clip((len(shape) / max(float(tri_area), 1.0) - HEAD_MIN_TRIANGLE_FILL) / 0.2, 0.2, 1.0))
         forward = -_direction_at(shaft, 0.5 * g.half_width, max(5.0, 2 * g.half_width))
         if len(shape) >= FILLED_HEAD_MIN_FILL * float(tri_area):
-            tip = verts[head_tips.tip_corner(verts, shaft)]
+            tip = head_tips.tip_point(verts, shaft)
         else:  # a small V closed up by a wide pen: the shaft may join it at the tip
             corner = _triangle_tip(verts, attach, forward)
             # the enclosing triangle of a shape this far from a triangle (a thick stretch of shaft
