@@ -1404,9 +1404,12 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
     for _, edges, fit in sorted(scored, key=lambda s: -s[0]):
         if edges & taken:
             continue
-        taken |= edges
         nodes = {g.edges[i].a for i in edges} | {g.edges[i].b for i in edges}
-        loops.append(_Loop(fit, edges, nodes, fit.radius < ring_max))
+        ring = fit.radius < ring_max
+        if ring and len(edges) > 1 and any(nodes & lp.nodes for lp in loops):
+            continue  # a shaft leaving a tail ring, and a barb it turns into: a hook, not a second ring
+        taken |= edges
+        loops.append(_Loop(fit, edges, nodes, ring))
     return loops
 
 

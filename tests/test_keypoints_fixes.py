@@ -910,3 +910,15 @@ def test_small_v_met_at_its_apex_keeps_its_shorter_barb(bench_backgrounds) -> No
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_shaft_and_barb_leaving_a_tail_ring_are_not_a_second_ring(bench_backgrounds) -> None:
+    """Loose seed 73 case 25: a wide pen's short arrow from a tail ring, whose shaft turns at
+    the apex into a barb curling back towards the ring; shaft and barb swept 300 degrees
+    around a circle of about the ring's size and were taken for a second tail ring at the
+    ring's node, and nothing was read."""
+    sk = make_case(25, Style.LOOSE, bench_backgrounds, 73)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
