@@ -2268,6 +2268,7 @@ BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least
 # a 2 px pen over wood breaks into dashes with 3-4 px of skeleton, which must still carry the bridge
 BRIDGE_MIN_SKELETON_PX = 3  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
+BRIDGE_DOT_MIN_DT_PX = 3.0  # a skeleton end this far (px) inside the ink is in a blob over twice a thin pen's width
 BRIDGE_MAX_PIECES = 3  # a gap is crossed by at most this many fragments
 
 
@@ -2425,7 +2426,7 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
     """The free ends of the given components of mask (indices into their outer contours and
     boxes x, y, w, h); none for one that is too short or whose pen is wider than its pens
     entry (half-width, px)."""
-    crops: list[tuple[int, np.ndarray]] = []
+    crops: list[tuple[int, np.ndarray, np.ndarray]] = []
     for k, max_hw in zip(pieces, pens):
         x, y, w, h = (int(v) for v in boxes[k])
         comp = np.zeros((h + 4, w + 4), np.uint8)
@@ -2433,9 +2434,9 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
         comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
         dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
         if float(dt.max()) <= 2 * max_hw + 1 or stroke_half_width(comp, dt) <= max_hw:
-            crops.append((k, comp))
+            crops.append((k, comp, dt))
     out: list[_StrokeEnd] = []
-    for (k, _), skel in zip(crops, thin_all([comp for _, comp in crops])):
+    for (k, _, dt), skel in zip(crops, thin_all([comp for _, comp, _ in crops])):
         ys, xs = np.nonzero(skel)
         if len(xs) < BRIDGE_MIN_SKELETON_PX:
             continue
@@ -2444,6 +2445,8 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
         deg = _POPCOUNT[_codes(flat, np.flatnonzero(flat), _offsets(skel.shape[1]))]
         origin = boxes[k][:2] - 2.0
         for end in pts[deg == 1]:
+            if dt[int(end[1]), int(end[0])] >= BRIDGE_DOT_MIN_DT_PX:
+                continue  # in a tail dot or a filled head: the stroke ends there
             near = pts[np.hypot(*(pts - end).T) <= BRIDGE_DIRECTION_REACH_PX]
             out.append(_StrokeEnd(end + origin, _unit(end - near.mean(axis=0)), k))
     return out

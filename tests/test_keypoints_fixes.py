@@ -922,3 +922,12 @@ def test_shaft_and_barb_leaving_a_tail_ring_are_not_a_second_ring(bench_backgrou
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
 
+
+def test_arm_digit_below_a_tail_dot_is_not_bridged_into_the_arrow(bench_backgrounds) -> None:
+    """Geometric seed 73 case 7: the arm digit 1 written below a thin pen's tail dot, its top
+    pointing at the dot, was bridged to the skeleton's end inside the dot and read as a
+    second arrow from the tail. A stroke ends at its tail dot: no gap is bridged from there."""
+    sk = make_case(7, Style.GEOMETRIC, bench_backgrounds, 73)
+    ins = kp.extract(sk.image)
+    _all_matched(sk, ins)
+    assert [s.arm for s in ins.steps[0].symbols] == [1]
