@@ -1355,7 +1355,8 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     on_loops = set().union(*(lp.nodes for lp in loops)) if loops else set()
     on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring)) if loops else set()
     heads = _find_heads(g, comp, used, on_loops, on_circles)
-    heads += _corner_heads(g, comp, used, heads)
+    on_rings = set().union(*(lp.nodes for lp in loops if lp.ring)) if loops else set()
+    heads += _corner_heads(g, comp, used, heads, on_rings)
     for head in heads:
         used.add(head.edge)
     for lp in loops:
@@ -1719,6 +1720,7 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 
 CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a corner head
+CORNER_RING_MAX_SPREAD_DEG = 105.0  # ... on a stroke from a tail ring
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
 
 
@@ -1749,13 +1751,17 @@ def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
         _merge_pass_through(g)
 
 
-def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]) -> list[_Head]:
+def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head],
+                  on_rings: set[int] = frozenset()) -> list[_Head]:
     """Open V's whose one barb merged with the shaft (wide pens, narrow V's).
 
     What is left is one barb meeting the shaft at a sharp corner near a free end: the stroke
-    runs out along the shaft, turns back by more than 115 degrees at the apex and runs a
-    barb's length to its end. The edge is split at the apex; the apex becomes a head whose
-    tip is the ink farthest ahead of the corner, less the pen's half-width.
+    runs out along the shaft, turns back by more than 100 degrees at the apex
+    (CORNER_MAX_SPREAD_DEG) and runs a barb's length to its end. A stroke that leaves a tail
+    ring (a node of on_rings) can only have its head at the free end, where a wider V with a
+    barb folded onto the shaft leaves a corner of up to CORNER_RING_MAX_SPREAD_DEG (a check
+    mark). The edge is split at the apex; the apex becomes a head whose tip is the ink
+    farthest ahead of the corner, less the pen's half-width.
     """
     hw = g.half_width
     min_barb = 1.5 * hw + max(3.0, CORNER_MIN_BARB_SPAN * hw)  # the least distance of a corner from the free end, px
@@ -1767,7 +1773,8 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
         if i in taken or e.a == e.b:
             continue
         ends = [n for n in (e.a, e.b) if g.nodes[n].kind == "end"]
-        found = next(((c, n) for n in ends for c in [_corner_on(g, e.from_node(n), min_barb)] if c is not None), None)
+        spread = CORNER_RING_MAX_SPREAD_DEG if len(ends) == 1 and g.other(i, ends[0]) in on_rings else CORNER_MAX_SPREAD_DEG
+        found = next(((c, n) for n in ends for c in [_corner_on(g, e.from_node(n), min_barb, spread)] if c is not None), None)
         if found is None:
             continue
         (k, forward), end = found
@@ -1788,8 +1795,9 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     return out
 
 
-def _corner_on(g: Graph, pts: np.ndarray, min_barb: float) -> tuple[int, np.ndarray] | None:
-    """The sharpest corner (arms within CORNER_MAX_SPREAD_DEG) on a chain leaving a free end
+def _corner_on(g: Graph, pts: np.ndarray, min_barb: float,
+               max_spread_deg: float = CORNER_MAX_SPREAD_DEG) -> tuple[int, np.ndarray] | None:
+    """The sharpest corner (arms within max_spread_deg) on a chain leaving a free end
     (pts, from that end), at least min_barb px and at most 1.6 head lengths from it: (its
     index in pts, the unit direction the V points in), or None. Each arm's direction is
     measured beyond the rounded corner over up to 3 half-widths; a barb shorter than that,
@@ -1812,7 +1820,7 @@ def _corner_on(g: Graph, pts: np.ndarray, min_barb: float) -> tuple[int, np.ndar
     ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
     cos_spread = np.sum(back * ahead, axis=1)  # barb and shaft both leave the apex backwards
     j = int(np.argmax(cos_spread))
-    if cos_spread[j] < math.cos(math.radians(CORNER_MAX_SPREAD_DEG)):
+    if cos_spread[j] < math.cos(math.radians(max_spread_deg)):
         return None
     return int(ks[j]), -_unit(back[j] + ahead[j])
 

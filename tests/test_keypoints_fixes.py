@@ -931,3 +931,14 @@ def test_arm_digit_below_a_tail_dot_is_not_bridged_into_the_arrow(bench_backgrou
     ins = kp.extract(sk.image)
     _all_matched(sk, ins)
     assert [s.arm for s in ins.steps[0].symbols] == [1]
+
+
+def test_check_mark_head_on_a_stroke_from_a_tail_ring(bench_backgrounds) -> None:
+    """Loose seed 22 case 35: a wide pen's arrow from a tail ring whose V has one barb folded
+    onto the shaft; the other leaves the shaft 95 degrees wide of it, wider than a corner
+    head may be, and the arrow was reported headless. From a tail ring the head can only be
+    at the free end, where the corner may be as wide as a check mark's."""
+    sk = make_case(35, Style.LOOSE, bench_backgrounds, 22)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
