@@ -2064,9 +2064,10 @@ def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int], on_circles: set[
     return _Head(n, inc[s], tip, float(np.clip(score, 0.0, 1.0)))
 
 
-HEAD_SCORE_MARGIN = 0.1  # a shaft with heads at both ends keeps the clearly better one
-HEAD_ROUNDNESS_MARGIN = 0.15  # ... or, scores being close, the clearly less round one
+HEAD_SCORE_CLEAR_MARGIN = 0.2  # a shaft with heads at both ends keeps the far better one
+HEAD_ROUNDNESS_MARGIN = 0.15  # ... or, both thick and scores closer, the clearly less round one
 DOT_MIN_ROUNDNESS = 0.5  # ... when the rounder one is round enough to be a hand's tail dot
+HEAD_SCORE_MARGIN = 0.1  # ... or else the clearly better one (and then the less round)
 
 
 def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], used: set[int],
@@ -2134,12 +2135,23 @@ TRACE_STUB_HALF_WIDTHS = 3.0
 def _tail_end(head: _Head, other: _Head) -> _Head | None:
     """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
     that is its tail, or None when they cannot be told apart."""
+    if head.score >= other.score + HEAD_SCORE_CLEAR_MARGIN:
+        return other  # the far weaker end is the tail (a dot or ring read as a head)
+    rounder = _clearly_rounder(head, other)
+    if rounder is not None and head.roundness > 0 and other.roundness > 0:
+        return rounder  # two thick ends of similar strength: the clearly rounder is a tail dot
     if head.score >= other.score + HEAD_SCORE_MARGIN:
-        return other  # the weaker end is the tail (a dot or ring read as a head)
-    if other.roundness >= max(DOT_MIN_ROUNDNESS, head.roundness + HEAD_ROUNDNESS_MARGIN):
-        return other  # heads of similar strength: the clearly rounder is a tail dot
-    if head.roundness >= max(DOT_MIN_ROUNDNESS, other.roundness + HEAD_ROUNDNESS_MARGIN):
-        return head
+        return other  # the weaker end is the tail
+    return rounder
+
+
+def _clearly_rounder(a: _Head, b: _Head) -> _Head | None:
+    """Of two ends, the one clearly rounder than the other and round enough to be a hand's
+    tail dot (open heads have roundness 0), or None."""
+    if b.roundness >= max(DOT_MIN_ROUNDNESS, a.roundness + HEAD_ROUNDNESS_MARGIN):
+        return b
+    if a.roundness >= max(DOT_MIN_ROUNDNESS, b.roundness + HEAD_ROUNDNESS_MARGIN):
+        return a
     return None
 
 

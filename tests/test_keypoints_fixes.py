@@ -942,3 +942,26 @@ def test_check_mark_head_on_a_stroke_from_a_tail_ring(bench_backgrounds) -> None
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+
+
+def test_rounder_end_is_the_tail_unless_the_other_is_far_weaker(bench_backgrounds) -> None:
+    """Loose seed 28 case 53: a wide pen's tail dot (roundness 0.58, run into by the shaft)
+    scored 0.69 as a thick head against 0.59 for the V closed up into a blob at the other
+    end (roundness 0.36); a score margin of 0.1 reversed the arrow before roundness was
+    looked at. Between two thick ends roundness now decides unless one scores 0.2 better."""
+    sk = make_case(53, Style.LOOSE, bench_backgrounds, 28)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_tail_end_weighs_roundness_only_between_two_thick_ends() -> None:
+    """Two thick ends 0.1 apart in score: the clearly rounder is the tail dot, even when it
+    scored better. A fat filled head (roundness 0.58) against an open V (roundness 0): the
+    weaker V is the tail end, as before; the head's roundness says nothing there."""
+    tip = np.zeros(2)
+    dot, closed_v = kp._Head(0, 0, tip, 0.69, 0.58), kp._Head(1, 1, tip, 0.59, 0.36)
+    assert kp._tail_end(dot, closed_v) is dot
+    fat_head, open_v = kp._Head(0, 0, tip, 0.67, 0.58), kp._Head(1, 1, tip, 0.5, 0.0)
+    assert kp._tail_end(fat_head, open_v) is open_v
+    assert kp._tail_end(kp._Head(0, 0, tip, 0.9, 0.58), closed_v) is closed_v  # far better: kept as the head
