@@ -1720,7 +1720,8 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 
 CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a corner head
-CORNER_RING_MAX_SPREAD_DEG = 105.0  # ... on a stroke from a tail ring
+CORNER_RING_MAX_SPREAD_DEG = 105.0  # ... on a stroke from a tail ring or dot
+CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
 
 
@@ -1758,22 +1759,27 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     What is left is one barb meeting the shaft at a sharp corner near a free end: the stroke
     runs out along the shaft, turns back by more than 100 degrees at the apex
     (CORNER_MAX_SPREAD_DEG) and runs a barb's length to its end. A stroke that leaves a tail
-    ring (a node of on_rings) can only have its head at the free end, where a wider V with a
-    barb folded onto the shaft leaves a corner of up to CORNER_RING_MAX_SPREAD_DEG (a check
-    mark). The edge is split at the apex; the apex becomes a head whose tip is the ink
-    farthest ahead of the corner, less the pen's half-width.
+    ring (a node of on_rings), or from a thick end read only as a weak head (a tail dot,
+    scoring under CORNER_DOT_MAX_SCORE), can only have its head at the free end, where a
+    wider V with a barb folded onto the shaft leaves a corner of up to
+    CORNER_RING_MAX_SPREAD_DEG (a check mark). The edge is split at the apex; the apex
+    becomes a head whose tip is the ink farthest ahead of the corner, less the pen's
+    half-width (a weak head's shaft edge is kept pointing at the shaft).
     """
     hw = g.half_width
     min_barb = 1.5 * hw + max(3.0, CORNER_MIN_BARB_SPAN * hw)  # the least distance of a corner from the free end, px
-    head_nodes = {h.node for h in heads}
-    taken = {h.edge for h in heads} | used | {i for i, e in enumerate(g.edges) if e.a in head_nodes or e.b in head_nodes}
+    dots = [h for h in heads if h.roundness > 0 and h.score < CORNER_DOT_MAX_SCORE]
+    sure = [h for h in heads if h not in dots]
+    head_nodes = {h.node for h in sure}
+    taken = {h.edge for h in sure} | used | {i for i, e in enumerate(g.edges) if e.a in head_nodes or e.b in head_nodes}
+    tails = set(on_rings) | {h.node for h in dots}
     out = []
     for i in range(len(g.edges)):
         e = g.edges[i]
         if i in taken or e.a == e.b:
             continue
         ends = [n for n in (e.a, e.b) if g.nodes[n].kind == "end"]
-        spread = CORNER_RING_MAX_SPREAD_DEG if len(ends) == 1 and g.other(i, ends[0]) in on_rings else CORNER_MAX_SPREAD_DEG
+        spread = CORNER_RING_MAX_SPREAD_DEG if len(ends) == 1 and g.other(i, ends[0]) in tails else CORNER_MAX_SPREAD_DEG
         found = next(((c, n) for n in ends for c in [_corner_on(g, e.from_node(n), min_barb, spread)] if c is not None), None)
         if found is None:
             continue
@@ -1790,6 +1796,9 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
             barb, rest = rest, barb  # a one-edge arrow: the shorter side of the corner is the barb
         g.edges[i] = Edge(barb[0], apex_node, barb[1] if barb[0] == end else barb[1][::-1])
         g.edges.append(Edge(apex_node, rest[0], rest[1] if rest[0] == other else rest[1][::-1]))  # the shaft
+        for h in dots:
+            if h.edge == i:
+                h.edge = len(g.edges) - 1
         used.add(i)
         out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
     return out

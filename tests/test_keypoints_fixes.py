@@ -965,3 +965,13 @@ def test_tail_end_weighs_roundness_only_between_two_thick_ends() -> None:
     fat_head, open_v = kp._Head(0, 0, tip, 0.67, 0.58), kp._Head(1, 1, tip, 0.5, 0.0)
     assert kp._tail_end(fat_head, open_v) is open_v
     assert kp._tail_end(kp._Head(0, 0, tip, 0.9, 0.58), closed_v) is closed_v  # far better: kept as the head
+
+
+def test_check_mark_head_on_a_stroke_from_a_weak_tail_dot(bench_backgrounds) -> None:
+    """Loose seed 28 case 11: the same check mark on a stroke from a tail dot, which read as
+    a weak thick head (0.23) and kept the stroke from being looked at for a corner; the
+    arrow pointed back at its dot."""
+    sk = make_case(11, Style.LOOSE, bench_backgrounds, 28)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
