@@ -1720,9 +1720,9 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 
 CORNER_MAX_SPREAD_DEG = 80.0  # widest angle between a barb and the shaft at a corner head
-CORNER_RING_MAX_SPREAD_DEG = 105.0  # ... on a stroke from a tail ring or dot
-CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
+CORNER_RING_MAX_SPREAD_DEG = 105.0  # widest angle at a corner head on a stroke from a tail ring or dot
+CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 
 
 def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
@@ -1768,8 +1768,9 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     """
     hw = g.half_width
     min_barb = 1.5 * hw + max(3.0, CORNER_MIN_BARB_SPAN * hw)  # the least distance of a corner from the free end, px
-    dots = [h for h in heads if h.roundness > 0 and h.score < CORNER_DOT_MAX_SCORE]
-    sure = [h for h in heads if h not in dots]
+    weak = [h.roundness > 0 and h.score < CORNER_DOT_MAX_SCORE for h in heads]
+    dots = [h for h, w in zip(heads, weak) if w]
+    sure = [h for h, w in zip(heads, weak) if not w]
     head_nodes = {h.node for h in sure}
     taken = {h.edge for h in sure} | used | {i for i, e in enumerate(g.edges) if e.a in head_nodes or e.b in head_nodes}
     tails = set(on_rings) | {h.node for h in dots}
