@@ -1352,10 +1352,9 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     loops = _find_loops(g, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
     _absorb_overshoots(g, loops, used)
-    on_loops = set().union(*(lp.nodes for lp in loops)) if loops else set()
-    on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring)) if loops else set()
-    heads = _find_heads(g, comp, used, on_loops, on_circles)
-    on_rings = set().union(*(lp.nodes for lp in loops if lp.ring)) if loops else set()
+    on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring))
+    on_rings = set().union(*(lp.nodes for lp in loops if lp.ring))
+    heads = _find_heads(g, comp, used, on_circles | on_rings, on_circles)
     heads += _corner_heads(g, comp, used, heads, on_rings)
     for head in heads:
         used.add(head.edge)
