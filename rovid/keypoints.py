@@ -2291,8 +2291,11 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
 # stroke ends of such pens, at most BRIDGE_MAX_GAP_PX apart, are joined again.
 BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX = 1.0  # only pens this thin (half-width, px; pens of 2-3 px) break so
 BRIDGE_MAX_HALF_WIDTH_PX = 1.5  # ... though a piece smaller than a digit may be this wide (its blend thickens a small head)
-BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))  # a gap this long (px): each end faces
-BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))  # the other within this angle
+# across a gap this long (px), each end faces the other within this angle (at 5 px and less,
+# two ends side by side: a direction taken over 7 px of a trembling stroke is rough)
+BRIDGE_TOUCH_GAP_PX, BRIDGE_TOUCH_COS = 5.0, math.cos(math.radians(70.0))
+BRIDGE_SHORT_GAP_PX, BRIDGE_SHORT_COS = 10.0, math.cos(math.radians(55.0))
+BRIDGE_MAX_GAP_PX, BRIDGE_LONG_COS = 24.0, math.cos(math.radians(25.0))
 BRIDGE_MAX_COS = math.cos(math.radians(100.0))  # two joined ends point at least this far apart
 # a 2 px pen over wood breaks into dashes with 3-4 px of skeleton, which must still carry the bridge
 BRIDGE_MIN_SKELETON_PX = 3  # fragments down to this length (px; enough for a direction) carry a stroke across a gap
@@ -2369,11 +2372,23 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
             out = out.copy() if out is mask else out
             p, q = np.round(a.xy - 0.5).astype(int), np.round(b.xy - 0.5).astype(int)
             cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)  # thin: no thick spot to read as a head
+            _close_along(out, p, q)
             used |= {i, j}
             group = {k: ga if v == gb else v for k, v in group.items()}
             anchored[ga] = True
             joined = True
     return out
+
+
+def _close_along(mask: np.ndarray, p: np.ndarray, q: np.ndarray) -> None:
+    """Close mask (in place) around a bridge drawn from p to q (x, y) as the frame's masks
+    were closed (CLOSE_PX): a bridge run past a dash lying beside it leaves one-pixel slits
+    between the two, whose skeleton would be a ladder of loops."""
+    h, w = mask.shape
+    x0, y0 = max(0, int(min(p[0], q[0])) - CLOSE_PX), max(0, int(min(p[1], q[1])) - CLOSE_PX)
+    x1, y1 = min(w, int(max(p[0], q[0])) + CLOSE_PX + 1), min(h, int(max(p[1], q[1])) + CLOSE_PX + 1)
+    box = mask[y0:y1, x0:x1]
+    box |= cv2.morphologyEx(box, cv2.MORPH_CLOSE, np.ones((CLOSE_PX, CLOSE_PX), np.uint8))
 
 
 def _paired_pieces(mask: np.ndarray, others: np.ndarray | None, boxes: np.ndarray, near: np.ndarray,
@@ -2431,7 +2446,8 @@ def _may_join(a: _StrokeEnd, b: _StrokeEnd) -> bool:
     d = float(np.linalg.norm(b.xy - a.xy))
     if d > BRIDGE_MAX_GAP_PX or float(np.dot(a.direction, b.direction)) > BRIDGE_MAX_COS:
         return False
-    cos_min = BRIDGE_SHORT_COS if d <= BRIDGE_SHORT_GAP_PX else BRIDGE_LONG_COS
+    cos_min = (BRIDGE_TOUCH_COS if d <= BRIDGE_TOUCH_GAP_PX else BRIDGE_SHORT_COS if d <= BRIDGE_SHORT_GAP_PX
+               else BRIDGE_LONG_COS)
     ab = _unit(b.xy - a.xy)
     return float(np.dot(a.direction, ab)) >= cos_min and float(np.dot(b.direction, -ab)) >= cos_min
 

@@ -975,3 +975,36 @@ def test_check_mark_head_on_a_stroke_from_a_weak_tail_dot(bench_backgrounds) -> 
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_thin_pen_gap_with_ends_side_by_side_is_bridged(bench_backgrounds) -> None:
+    """Loose seed 4 case 22: a 2-px blue pen over a sim tabletop, broken where its ends lie
+    4.5 px apart side by side rather than facing (one points 58 degrees off the gap), and the
+    arrow read from mid-shaft. Across a gap of 5 px or less the ends need only face within 70
+    degrees."""
+    sk = make_case(22, Style.LOOSE, bench_backgrounds, 4)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_bridge_run_past_a_dash_leaves_no_slits(bench_backgrounds) -> None:
+    """Loose seed 59 case 29: a bridge drawn from a thin pen's stroke end past a dash lying
+    beside it left one-pixel slits between line and dash, whose skeleton (a ladder of loops)
+    cut the green arrow into pieces. The mask is now closed along each bridge, as the frame's
+    masks were."""
+    sk = make_case(29, Style.LOOSE, bench_backgrounds, 59)
+    ins = kp.extract(sk.image)
+    truth = [t for t in _items(sk.truth) if t.step == 1]
+    pred = [p for p in _items(ins) if p.step == 1]
+    assert len(_match(truth, pred)) == len(truth) == len(pred) == 2
+
+
+def test_close_along_fills_slits_beside_a_bridge_only() -> None:
+    m = np.zeros((20, 30), np.uint8)
+    m[5, 4:12] = 1  # a dash
+    m[7, 2:26] = 1  # a bridge drawn past it, a one-pixel slit between
+    m[15, 2:26] = 1  # another stroke, 8 px away
+    kp._close_along(m, np.array([2.0, 7.0]), np.array([25.0, 7.0]))
+    assert m[6, 4:12].all()  # the slit is ink
+    assert not m[9:14].any()  # nothing grows across to the other stroke
