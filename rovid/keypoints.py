@@ -1570,7 +1570,12 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     painted = np.zeros_like(sub)
     far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 0.55 * size]  # the shaft beyond the triangle's base
     if len(far) > 1:
-        cv2.polylines(painted, [np.round(far - 0.5 - (x0, y0)).astype(np.int32)], False, 1, max(1, int(round(2 * hw + 3))))
+        # painted as wide as it is there: a hand's stroke widens where it slows, and a pen
+        # wider than the component's median leaves slivers that make the head look hollow
+        at = np.round(far[np.hypot(*(far - g.nodes[n].xy).T) <= r] - 0.5 - (x0, y0)).astype(int)
+        local = float(np.median(cv2.distanceTransform(sub, cv2.DIST_L2, 3)[at[:, 1], at[:, 0]])) if len(at) else hw
+        cv2.polylines(painted, [np.round(far - 0.5 - (x0, y0)).astype(np.int32)], False, 1,
+                      max(1, int(round(2 * max(hw, local) + 3))))
     near = np.zeros_like(sub)
     cv2.circle(near, (int(cx) - x0, int(cy) - y0), r, 1, -1)
     piece = (sub & near & (1 - painted)).astype(np.uint8)

@@ -1008,3 +1008,15 @@ def test_close_along_fills_slits_beside_a_bridge_only() -> None:
     kp._close_along(m, np.array([2.0, 7.0]), np.array([25.0, 7.0]))
     assert m[6, 4:12].all()  # the slit is ink
     assert not m[9:14].any()  # nothing grows across to the other stroke
+
+
+def test_small_filled_head_on_a_shaft_wider_than_the_components_pen(bench_backgrounds) -> None:
+    """Geometric seed 19 case 26: a circle and an arrow from it in one blue component, the
+    circle drawn at 3-4 px and the arrow's shaft, slowed down, at 8 px. Painting the shaft
+    out of the small filled head at the component's median pen left slivers along it, the
+    head's ink looked hollow (solidity 0.78) and the arrow was reported headless; the shaft
+    is now painted out as wide as it is where it joins the head."""
+    sk = make_case(26, Style.GEOMETRIC, bench_backgrounds, 19)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
