@@ -665,6 +665,7 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
 
 
 INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
+OBJECT_MAX_FAR_FRACTION = 0.5  # at most this fraction of what a split takes away lies away from the thick parts
 
 
 def _head_length(hw: float) -> float:
@@ -692,7 +693,8 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     the ink's hue family (a blue bowl under a blue arrow: darker, duller). When the median
     colour of the thick parts differs from that of the stroke centres (or, where those are
     the object's own edges, from the component's most vivid tenth) and is duller, every
-    pixel goes to the nearer of the two colours and the ink's are kept; otherwise the
+    pixel goes to the nearer of the two colours and the ink's are kept, unless most of what
+    that takes away lies away from the thick parts (OBJECT_MAX_FAR_FRACTION); otherwise the
     component is returned as it is. max_half_width caps hw: a big object swamps its estimate.
     """
     hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
@@ -726,6 +728,12 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     pix = [rgb[..., c].astype(np.float32) for c in range(3)]
     closer = sum((p - i) ** 2 for p, i in zip(pix, ink)) < sum((p - o) ** 2 for p, o in zip(pix, obj))
     kept = (comp & closer).astype(np.uint8)
+    removed = (comp > 0) & (kept == 0)
+    if np.count_nonzero(removed & (near_core == 0)) > OBJECT_MAX_FAR_FRACTION * np.count_nonzero(removed):
+        # an object is its thick core and the rim around it: what lies mostly away from the
+        # thick parts is stroke, told apart by the backgrounds it crosses (a green pen over
+        # a blue block), and a tail ring's blob the "object"
+        return comp
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
 
 

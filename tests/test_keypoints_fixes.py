@@ -18,7 +18,8 @@ import pytest
 
 import rovid.keypoints as kp
 from rovid import head_tips, ink_check
-from rovid.instruction import DEFAULT_PALETTE, Arrow, Circle, ImageFormatError, Instruction, KeypointError
+from rovid.instruction import (DEFAULT_PALETTE, Arrow, ArrowWithoutHeadError, Circle, ImageFormatError, Instruction,
+                               KeypointError)
 from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
 
@@ -741,14 +742,16 @@ def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail(bench_backgr
 
 
 def test_strokes_read_as_nothing_are_warned_about_not_dropped(bench_backgrounds) -> None:
-    """Loose seed 18 case 25: a thin pen's V with one barb drawn back along the shaft leaves a
-    tangle of short skeleton edges; the green arrow vanished without a warning."""
-    sk = make_case(25, Style.LOOSE, bench_backgrounds, 18)
-    ins = kp.extract(sk.image)
+    """Loose seed 18 case 54: a wide pen's short arrow whose barb runs back beside the shaft,
+    closing a slit with it, leaves a tangle of short skeleton edges that reads as neither an
+    arrow nor a circle. It is not dropped without a word: the frame holds nothing else, so
+    extraction fails naming the colour and the region. (Seed 18 case 25, which pinned this
+    before, is now read: object separation had cut its shaft.)"""
+    sk = make_case(54, Style.LOOSE, bench_backgrounds, 18)
     (truth,) = [t for t in _items(sk.truth) if t.kind == "arrow"]
-    headless = [w for w in ins.warnings if w.code == "arrow_without_head"]
-    assert len(headless) == 1 and "green" in headless[0].message
-    r = headless[0].region
+    with pytest.raises(ArrowWithoutHeadError, match="green strokes") as err:
+        kp.extract(sk.image)
+    r = err.value.region
     assert r.x0 - 10 <= truth.points["head"][0] <= r.x1 + 10 and r.y0 - 10 <= truth.points["head"][1] <= r.y1 + 10
 
 
@@ -1020,3 +1023,29 @@ def test_small_filled_head_on_a_shaft_wider_than_the_components_pen(bench_backgr
     for t, p in _all_matched(sk, kp.extract(sk.image)):
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+# Benchmark cases where object separation cut a stroke by the backgrounds it crosses: a
+# green pen over a sim render's blue block, whose "object" was the tail ring's blob and
+# whose split took 80 % of its pixels from the stroke far from any thick part; a thin pen
+# from a ring over a sim tabletop; a thin pen's V apex blended with a pale object (the
+# blend taken for an object of the ink's hue, the shaft's blended edges stripped).
+STROKE_SPLIT_CASES = [(6, 37), (18, 25), (64, 59)]
+
+
+@pytest.mark.parametrize("seed,index", STROKE_SPLIT_CASES)
+def test_object_separation_does_not_cut_a_stroke_by_its_backgrounds(bench_backgrounds, seed: int, index: int) -> None:
+    sk = make_case(index, Style.LOOSE, bench_backgrounds, seed)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_object_separation_still_takes_a_same_hue_object_off_a_stroke() -> None:
+    """A blue pen across a dull blue block: the block is the thick core, and what the split
+    takes away lies around it, so it is taken off."""
+    bg = _grey()
+    cv2.rectangle(bg, (250, 180), (390, 300), (30, 60, 150), -1)
+    sk = draw_sketch(bg, [[], [ArrowSpec((120.0, 240.0), (520.0, 240.0), tail_marker="dot")]],
+                     DrawOptions(style=Style.GEOMETRIC, stroke_width_px=5.0), seed=2, jpeg_quality=85)
+    _all_matched(sk, kp.extract(sk.image))
