@@ -1207,6 +1207,7 @@ class _Head:
     tip: np.ndarray
     score: float
     roundness: float = 0.0  # of a thick head's shape (see _roundness); 0 for open heads
+    area: float = 0.0  # of a thick head's shape, in squared head lengths (see _head_length); 0 for open heads
 
 
 @dataclass
@@ -2042,10 +2043,10 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
         # drawn slowly (a hand's thick start) is long and narrow: it scores far lower
         along, across = float(np.ptp(shape @ forward)), float(np.ptp(shape @ np.array([-forward[1], forward[0]])))
         narrow = THICK_STROKE_SCORE if across < HEAD_MIN_ASPECT * along else 1.0
-        return _Head(n, edge, tip, solidity * pointed * narrow * triangular, _roundness(shape))
+        return _Head(n, edge, tip, solidity * pointed * narrow * triangular, _roundness(shape), len(shape) / size ** 2)
     forward = _unit(shape.mean(axis=0) - attach)
     far = shape[int(np.argmax(shape @ forward))]
-    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed, _roundness(shape))
+    return _Head(n, edge, far - forward * g.half_width, 0.7 * solidity * pointed, _roundness(shape), len(shape) / size ** 2)
 
 
 def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int], on_circles: set[int] = frozenset()) -> _Head | None:
@@ -2086,6 +2087,10 @@ def _v_head(g: Graph, comp: np.ndarray, n: int, inc: list[int], on_circles: set[
     return _Head(n, inc[s], tip, float(np.clip(score, 0.0, 1.0)))
 
 
+# of a shaft's two thick ends, one smaller than any filled head (a drawn one covers at least
+# about 0.36 squared head lengths) and than this fraction of the other ...
+HEAD_MIN_AREA, HEAD_AREA_RATIO = 0.3, 0.4
+HEAD_AREA_MIN_SCORE = 0.5  # ... is the tail when the other reads as a head this surely
 HEAD_SCORE_CLEAR_MARGIN = 0.2  # a shaft with heads at both ends keeps the far better one
 HEAD_ROUNDNESS_MARGIN = 0.15  # ... or, both thick and scores closer, the clearly less round one
 DOT_MIN_ROUNDNESS = 0.5  # ... when the rounder one is round enough to be a hand's tail dot
@@ -2156,7 +2161,11 @@ TRACE_STUB_HALF_WIDTHS = 3.0
 
 def _tail_end(head: _Head, other: _Head) -> _Head | None:
     """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
-    that is its tail, or None when they cannot be told apart."""
+    that is its tail, or None when they cannot be told apart. A thick end smaller than any
+    filled head, and far smaller than a clear one at the other end, is a hand's slow start."""
+    small, large = sorted((head, other), key=lambda h: h.area)
+    if 0 < small.area < min(HEAD_MIN_AREA, HEAD_AREA_RATIO * large.area) and large.score >= HEAD_AREA_MIN_SCORE:
+        return small  # a thick end far smaller than a clear head at the other: a hand's thick start
     if head.score >= other.score + HEAD_SCORE_CLEAR_MARGIN:
         return other  # the far weaker end is the tail (a dot or ring read as a head)
     rounder = _clearly_rounder(head, other)

@@ -1049,3 +1049,26 @@ def test_object_separation_still_takes_a_same_hue_object_off_a_stroke() -> None:
     sk = draw_sketch(bg, [[], [ArrowSpec((120.0, 240.0), (520.0, 240.0), tail_marker="dot")]],
                      DrawOptions(style=Style.GEOMETRIC, stroke_width_px=5.0), seed=2, jpeg_quality=85)
     _all_matched(sk, kp.extract(sk.image))
+
+
+def test_thick_start_far_smaller_than_the_head_is_the_tail(bench_backgrounds) -> None:
+    """Geometric seed 20 case 23: a 320x180 frame, a thin pen's stroke starting slowly in a
+    blob of 34 px (7 x 5) that scored 1.0 as a thick head against 0.65 for the filled head
+    (116 px) at the other end, and the arrow was reversed. A thick end smaller than any
+    filled head (0.3 squared head lengths) and under 0.4 of the other's area is the tail
+    when the other reads as a head (0.5 or more)."""
+    sk = make_case(23, Style.GEOMETRIC, bench_backgrounds, 20)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+
+
+def test_thick_end_size_decides_only_against_a_clear_head() -> None:
+    tip = np.zeros(2)  # areas in squared head lengths
+    start, head = kp._Head(0, 0, tip, 1.0, 0.47, 0.17), kp._Head(1, 0, tip, 0.65, 0.59, 0.59)
+    assert kp._tail_end(start, head) is start
+    block = kp._Head(1, 0, tip, 0.15, 0.55, 6.8)  # a same-hue block under the tail: no head
+    assert kp._tail_end(kp._Head(0, 0, tip, 1.0, 0.5, 0.8), block) is block
+    # a head no smaller than a drawn one, against a big thick tail: the size says nothing
+    drawn = kp._Head(1, 0, tip, 0.49, 0.34, 0.52)
+    assert kp._tail_end(kp._Head(0, 0, tip, 0.55, 0.13, 1.8), drawn) is not drawn
