@@ -779,19 +779,32 @@ def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: flo
 
 NOTCH_CLOSE_MIN_HW = 3.0  # components drawn with at least this half-width are closed with a 5x5 square
 INK_MIN_PEAK_VALUE = 0.69  # the brightest stroke centres of real ink reach this HSV value
+VIVID_UNMIX_MAX_HW = 1.0  # ... or, for pens this thin (half-width, px), ...
+VIVID_UNMIX_MIN_FRACTION = 0.5  # ... this fraction of them unmix as ink against their background
 
 
-def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float) -> bool:
+def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: PaletteEntry | None = None) -> bool:
     """Whether a component looks like ink rather than part of an object of the ink's hue:
     inks are bright, so the brightest tenth of its stroke centres (the least blended with
     the background, even in a 2-px stroke) must reach INK_MIN_PEAK_VALUE; the edge of a
-    blue bowl or the anti-aliased rim of a red can does not."""
+    blue bowl or the anti-aliased rim of a red can does not. A pen this thin
+    (VIVID_UNMIX_MAX_HW) over a darker background may not either: it is ink when most of its
+    centres unmix as the entry's ink against the background around them (see _unmix),
+    which an object's rim, a blend of another colour, does not."""
     centres = np.flatnonzero((dt >= min(hw, float(dt.max()))).ravel())
     if len(centres) == 0:
         return False
-    value = rgb.reshape(-1, 3)[centres].max(axis=1)
+    pix = rgb.reshape(-1, 3)[centres]
+    value = pix.max(axis=1)
     k = int(0.9 * (len(value) - 1))
-    return float(np.partition(value, k)[k]) >= INK_MIN_PEAK_VALUE * 255
+    if float(np.partition(value, k)[k]) >= INK_MIN_PEAK_VALUE * 255:
+        return True
+    if entry is None or hw > VIVID_UNMIX_MAX_HW:
+        return False
+    h, w = comp.shape
+    ys, xs = np.divmod(centres, w)
+    bg = _median8(rgb[np.clip(ys + _UNMIX_SAMPLES[:, :1], 0, h - 1), np.clip(xs + _UNMIX_SAMPLES[:, 1:], 0, w - 1)])
+    return float(np.mean(_unmix(pix.astype(np.float32), bg, entry))) >= VIVID_UNMIX_MIN_FRACTION
 
 
 def _apart(obj: np.ndarray, ink: np.ndarray) -> bool:
@@ -1240,7 +1253,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
             hw = stroke_half_width(comp, dt)
     if 2 * hw > config.max_stroke_width_px:
         return parts  # an object of the ink's hue, not a drawn stroke
-    if rgb is not None and not _vivid(comp, rgb, dt, hw):
+    if rgb is not None and not _vivid(comp, rgb, dt, hw, entry):
         return parts  # the rim or shadow of a dull object of the ink's hue
     if rgb is not None and others is not None and _is_fringe(comp, others, rgb, config.palette, entry):
         return parts  # another colour's ink blended with a background of this hue

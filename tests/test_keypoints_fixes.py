@@ -1072,3 +1072,33 @@ def test_thick_end_size_decides_only_against_a_clear_head() -> None:
     # a head no smaller than a drawn one, against a big thick tail: the size says nothing
     drawn = kp._Head(1, 0, tip, 0.49, 0.34, 0.52)
     assert kp._tail_end(kp._Head(0, 0, tip, 0.55, 0.13, 1.8), drawn) is not drawn
+
+
+@pytest.mark.parametrize("seed,index", [(7, 29), (58, 29)])
+def test_thin_blue_circle_over_wood_counts_as_ink(bench_backgrounds, seed: int, index: int) -> None:
+    """Loose seeds 7 and 58, case 29: a 2-px blue pen's circle over procedural wood, its
+    brightest tenth of stroke centres blended down under the HSV value 0.69 that ink reaches
+    (0.67 on seed 58), and dropped as a dull object's rim without a word. Most of its centres unmix as
+    blue ink against the wood around them."""
+    sk = make_case(index, Style.LOOSE, bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    truth = [t for t in _items(sk.truth) if t.kind == "circle"]
+    pred = [p for p in _items(ins) if p.kind == "circle"]
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+
+
+@pytest.mark.parametrize("colour,alpha,ink", [((30, 110, 230), 0.6, True), ((30, 110, 230), 0.5, True),
+                                              ((40, 70, 150), 0.9, False), ((25, 60, 140), 1.0, False)])
+def test_thin_mark_is_ink_only_when_it_unmixes_as_the_ink(colour: tuple, alpha: float, ink: bool) -> None:
+    """A 1-px mark over dark wood, too dull for the value test: blue ink blended with the wood
+    unmixes as blue ink; a dull blue object's rim (another colour over the wood) does not."""
+    wood = np.array([150, 95, 60], np.float32)
+    rgb = np.tile(wood, (40, 60, 1))
+    comp = np.zeros((40, 60), np.uint8)
+    cv2.line(comp, (5, 20), (55, 20), 1, 1)
+    rgb[comp > 0] = alpha * np.array(colour, np.float32) + (1 - alpha) * wood
+    rgb = rgb.round().astype(np.uint8)
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    hw = kp.stroke_half_width(comp, dt)
+    assert rgb[20, 30].max() < kp.INK_MIN_PEAK_VALUE * 255
+    assert kp._vivid(comp, rgb, dt, hw, DEFAULT_PALETTE.entry("blue")) is ink
