@@ -1622,7 +1622,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
-    return _Head(n, shaft, tip, score * min(1.0, solidity))
+    return _Head(n, shaft, tip, score * min(1.0, solidity), _roundness(shape))
 
 
 BARE_HEAD_MAX_TURN_DEG = 45.0  # a shaft leaving a small filled head turns less than this within 1.2 head lengths
@@ -2004,9 +2004,12 @@ def _ring_at(comp: np.ndarray, shape: np.ndarray, pad: float, min_area: int = 4)
     return False
 
 
+DOT_ROUNDNESS = 0.68  # a shape rounder than this (see _roundness) is a dot, not a head
+
+
 def _is_round(blob: np.ndarray) -> bool:
     """Whether a shape (pixel centres) is a dot rather than a head."""
-    return _roundness(blob) > 0.68
+    return _roundness(blob) > DOT_ROUNDNESS
 
 
 HEAD_MIN_TRIANGLE_FILL = 0.6  # a convex thick end filling this little of its enclosing triangle scores lowest
@@ -2176,6 +2179,9 @@ def _tail_end(head: _Head, other: _Head) -> _Head | None:
     """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
     that is its tail, or None when they cannot be told apart. A thick end smaller than any
     filled head, and far smaller than a clear one at the other end, is a hand's slow start."""
+    round_ends = [h for h in (head, other) if h.roundness > DOT_ROUNDNESS]
+    if len(round_ends) == 1:
+        return round_ends[0]  # a dot read as a small filled head, against a head that is not round
     small, large = sorted((head, other), key=lambda h: h.area)
     if 0 < small.area < min(HEAD_MIN_AREA, HEAD_AREA_RATIO * large.area) and large.score >= HEAD_AREA_MIN_SCORE:
         return small  # a thick end far smaller than a clear head at the other: a hand's thick start

@@ -1102,3 +1102,22 @@ def test_thin_mark_is_ink_only_when_it_unmixes_as_the_ink(colour: tuple, alpha: 
     hw = kp.stroke_half_width(comp, dt)
     assert rgb[20, 30].max() < kp.INK_MIN_PEAK_VALUE * 255
     assert kp._vivid(comp, rgb, dt, hw, DEFAULT_PALETTE.entry("blue")) is ink
+
+
+def test_round_small_head_against_one_that_is_not_is_the_tail(bench_backgrounds) -> None:
+    """Geometric seed 81 case 27: a faint pink pen over red wood whose tail dot and filled
+    head both read as small filled heads, the dot (roundness 0.80) scoring 0.7 against the
+    head's 0.5 (roundness 0.67), and the arrow was reversed. A small filled "head" as round
+    as a dot, against one that is not, is the tail."""
+    sk = make_case(27, Style.GEOMETRIC, bench_backgrounds, 81)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+
+
+def test_only_a_dot_round_end_decides_the_tail() -> None:
+    tip = np.zeros(2)
+    dot, head = kp._Head(0, 0, tip, 0.7, 0.80), kp._Head(1, 0, tip, 0.5, 0.67)
+    assert kp._tail_end(dot, head) is dot
+    two_dots = (kp._Head(0, 0, tip, 0.7, 0.80), kp._Head(1, 0, tip, 0.5, 0.75))
+    assert kp._tail_end(*two_dots) is two_dots[1]  # both round: the scores decide, as before
