@@ -801,10 +801,8 @@ def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: 
         return True
     if entry is None or hw > VIVID_UNMIX_MAX_HW:
         return False
-    h, w = comp.shape
-    ys, xs = np.divmod(centres, w)
-    bg = _median8(rgb[np.clip(ys + _UNMIX_SAMPLES[:, :1], 0, h - 1), np.clip(xs + _UNMIX_SAMPLES[:, 1:], 0, w - 1)])
-    return float(np.mean(_unmix(pix.astype(np.float32), bg, entry))) >= VIVID_UNMIX_MIN_FRACTION
+    ys, xs = np.divmod(centres, comp.shape[1])
+    return float(np.mean(_unmix(pix.astype(np.float32), _background_around(rgb, ys, xs), entry))) >= VIVID_UNMIX_MIN_FRACTION
 
 
 def _apart(obj: np.ndarray, ink: np.ndarray) -> bool:
@@ -2177,8 +2175,9 @@ TRACE_STUB_HALF_WIDTHS = 3.0
 
 def _tail_end(head: _Head, other: _Head) -> _Head | None:
     """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
-    that is its tail, or None when they cannot be told apart. A thick end smaller than any
-    filled head, and far smaller than a clear one at the other end, is a hand's slow start."""
+    that is its tail, or None when they cannot be told apart. A small filled "head" as round
+    as a dot against one that is not is a dot; a thick end smaller than any filled head, and
+    far smaller than a clear one at the other end, is a hand's slow start."""
     round_ends = [h for h in (head, other) if h.roundness > DOT_ROUNDNESS]
     if len(round_ends) == 1:
         return round_ends[0]  # a dot read as a small filled head, against a head that is not round
@@ -2584,6 +2583,14 @@ def _median8(samples: np.ndarray) -> np.ndarray:
     return (x[3].astype(np.float32) + x[4]) * np.float32(0.5)
 
 
+def _background_around(rgb: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """The local background (N x 3, float32) behind each pixel (ys, xs) of an image: the
+    median of eight pixels UNMIX_SAMPLE_PX around it (a pen crosses at most two of them),
+    clipped to the image."""
+    h, w = rgb.shape[:2]
+    return _median8(rgb[np.clip(ys + _UNMIX_SAMPLES[:, :1], 0, h - 1), np.clip(xs + _UNMIX_SAMPLES[:, 1:], 0, w - 1)])
+
+
 def _unmix(pix: np.ndarray, bg: np.ndarray, entry: PaletteEntry) -> np.ndarray:
     """Which of the pixels (N x 3, 8-bit RGB as floats) are ink blended with the background
     behind each (N x 3): along the line from it to one of the entry's reference colours, at
@@ -2658,10 +2665,7 @@ def unmix_thin_ink(mask: np.ndarray, rgb: np.ndarray, entry: PaletteEntry, other
         flat = flat[stamp.ravel()[flat] == order]  # each pixel once (the last write of it wins)
         tested.ravel()[flat] = 1
         ys, xs = flat // cw + y0, flat % cw + x0
-        sy = np.clip(ys + _UNMIX_SAMPLES[:, :1], 0, h - 1)
-        sx = np.clip(xs + _UNMIX_SAMPLES[:, 1:], 0, w - 1)
-        bg = _median8(rgb[sy, sx])
-        ink = _unmix(rgb[ys, xs].astype(np.float32), bg, entry)
+        ink = _unmix(rgb[ys, xs].astype(np.float32), _background_around(rgb, ys, xs), entry)
         if not ink.any():
             break
         added.append(flat[ink])
