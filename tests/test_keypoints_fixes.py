@@ -411,6 +411,13 @@ def _all_matched(sk: SynthSketch, ins: Instruction) -> list[tuple]:
     return [(truth[i], pred[j]) for i, j in pairs]
 
 
+def _assert_matched_within(sk: SynthSketch, ins: Instruction, px: float) -> None:
+    """Every true symbol of sk matched one to one (see _all_matched), each keypoint within px."""
+    for t, p in _all_matched(sk, ins):
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < px
+
+
 # Benchmark cases (default backgrounds, sim renders among them) that failed before:
 # - a saturated blue block in a sim render whose skeleton, with a leg or a corner as a small
 #   "filled head", read as an arrow: its shaft ran through ink far wider than the pen;
@@ -761,9 +768,7 @@ def test_v_whose_shaft_meets_a_barb_short_of_the_apex_is_one_head(bench_backgrou
     was warned about as headless."""
     sk = make_case(53, Style.LOOSE, bench_backgrounds, 23)
     ins = kp.extract(sk.image)
-    for t, p in _all_matched(sk, ins):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+    _assert_matched_within(sk, ins, 10.0)
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
 
 
@@ -821,9 +826,7 @@ def test_unclosed_circle_in_a_frame_keeps_its_arrow_tail_on_the_rim(bench_backgr
     of two head lengths; the arrow's tail went round the circle."""
     for seed, case in ((28, 56), (30, 57)):
         sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
-        for t, p in _all_matched(sk, kp.extract(sk.image)):
-            for key in t.points:
-                assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+        _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_pinhole_at_a_v_apex_is_not_a_ring(bench_backgrounds) -> None:
@@ -910,9 +913,7 @@ def test_small_v_met_at_its_apex_keeps_its_shorter_barb(bench_backgrounds) -> No
     the apex; the shorter barb, no longer than an apex stub, was dropped as one, the V read
     as a corner, and the arrow pointed back at its tail dot."""
     sk = make_case(34, Style.LOOSE, bench_backgrounds, 57)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_shaft_and_barb_leaving_a_tail_ring_are_not_a_second_ring(bench_backgrounds) -> None:
@@ -921,9 +922,7 @@ def test_shaft_and_barb_leaving_a_tail_ring_are_not_a_second_ring(bench_backgrou
     around a circle of about the ring's size and were taken for a second tail ring at the
     ring's node, and nothing was read."""
     sk = make_case(25, Style.LOOSE, bench_backgrounds, 73)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_arm_digit_below_a_tail_dot_is_not_bridged_into_the_arrow(bench_backgrounds) -> None:
@@ -942,9 +941,7 @@ def test_check_mark_head_on_a_stroke_from_a_tail_ring(bench_backgrounds) -> None
     head may be, and the arrow was reported headless. From a tail ring the head can only be
     at the free end, where the corner may be as wide as a check mark's."""
     sk = make_case(35, Style.LOOSE, bench_backgrounds, 22)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
 
 
 def test_rounder_end_is_the_tail_unless_the_other_is_far_weaker(bench_backgrounds) -> None:
@@ -953,9 +950,7 @@ def test_rounder_end_is_the_tail_unless_the_other_is_far_weaker(bench_background
     end (roundness 0.36); a score margin of 0.1 reversed the arrow before roundness was
     looked at. Between two thick ends roundness now decides unless one scores 0.2 better."""
     sk = make_case(53, Style.LOOSE, bench_backgrounds, 28)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_tail_end_weighs_roundness_only_between_two_thick_ends() -> None:
@@ -975,9 +970,7 @@ def test_check_mark_head_on_a_stroke_from_a_weak_tail_dot(bench_backgrounds) -> 
     a weak thick head (0.23) and kept the stroke from being looked at for a corner; the
     arrow pointed back at its dot."""
     sk = make_case(11, Style.LOOSE, bench_backgrounds, 28)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_thin_pen_gap_with_ends_side_by_side_is_bridged(bench_backgrounds) -> None:
@@ -986,9 +979,7 @@ def test_thin_pen_gap_with_ends_side_by_side_is_bridged(bench_backgrounds) -> No
     arrow read from mid-shaft. Across a gap of 5 px or less the ends need only face within 70
     degrees."""
     sk = make_case(22, Style.LOOSE, bench_backgrounds, 4)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_bridge_run_past_a_dash_leaves_no_slits(bench_backgrounds) -> None:
@@ -1020,9 +1011,7 @@ def test_small_filled_head_on_a_shaft_wider_than_the_components_pen(bench_backgr
     head's ink looked hollow (solidity 0.78) and the arrow was reported headless; the shaft
     is now painted out as wide as it is where it joins the head."""
     sk = make_case(26, Style.GEOMETRIC, bench_backgrounds, 19)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 # Benchmark cases where object separation cut a stroke by the backgrounds it crosses: a
@@ -1036,9 +1025,7 @@ STROKE_SPLIT_CASES = [(6, 37), (18, 25), (64, 59)]
 @pytest.mark.parametrize("seed,index", STROKE_SPLIT_CASES)
 def test_object_separation_does_not_cut_a_stroke_by_its_backgrounds(bench_backgrounds, seed: int, index: int) -> None:
     sk = make_case(index, Style.LOOSE, bench_backgrounds, seed)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_object_separation_still_takes_a_same_hue_object_off_a_stroke() -> None:
@@ -1058,9 +1045,7 @@ def test_thick_start_far_smaller_than_the_head_is_the_tail(bench_backgrounds) ->
     filled head (0.3 squared head lengths) and under 0.4 of the other's area is the tail
     when the other reads as a head (0.5 or more)."""
     sk = make_case(23, Style.GEOMETRIC, bench_backgrounds, 20)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 8.0
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
 def test_thick_end_size_decides_only_against_a_clear_head() -> None:
@@ -1110,9 +1095,7 @@ def test_round_small_head_against_one_that_is_not_is_the_tail(bench_backgrounds)
     head's 0.5 (roundness 0.67), and the arrow was reversed. A small filled "head" as round
     as a dot, against one that is not, is the tail."""
     sk = make_case(27, Style.GEOMETRIC, bench_backgrounds, 81)
-    for t, p in _all_matched(sk, kp.extract(sk.image)):
-        for key in t.points:
-            assert np.hypot(*(p.points[key] - t.points[key])) < 10.0
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
 
 
 def test_only_a_dot_round_end_decides_the_tail() -> None:
