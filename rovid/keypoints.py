@@ -19,7 +19,7 @@ import functools
 import json
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -1417,7 +1417,12 @@ def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
         fit = _loop_fit(pts, arc, g.half_width)
         if fit is None:
             continue
-        slack = BLOB_RING_COVERAGE_SLACK_DEG if fit.radius < ring_max and _closes_on_blob(g, edges) else 0.0
+        slack = 0.0
+        if fit.radius < ring_max:
+            if _closes_on_blob(g, edges):
+                slack = BLOB_RING_COVERAGE_SLACK_DEG
+            elif (rim := _thick_rim(g, edges)) is not None:
+                fit = replace(fit, coverage_deg=_coverage_with(fit, pts, g.nodes[rim].blob))
         if fit.coverage_deg < config.min_circle_coverage_deg - slack:
             continue
         scored.append((fit.coverage_deg - 100 * fit.residual - 0.01 * len(edges), edges, fit))
@@ -1505,6 +1510,27 @@ def _closes_on_blob(g: Graph, edges: set[int]) -> bool:
         return False
     e = g.edges[next(iter(edges))]
     return e.a == e.b and g.nodes[e.a].kind == "blob"
+
+
+def _thick_rim(g: Graph, edges: set[int]) -> int | None:
+    """The blob node that a candidate of two edges runs through, when the two join it to one
+    other node and nothing else touches it: a tail ring thick on its far side, its blob a
+    stretch of rim, the other node the junction where the shaft leaves. Else None."""
+    if len(edges) != 2:
+        return None
+    a, b = (g.edges[i] for i in edges)
+    if {a.a, a.b} != {b.a, b.b} or a.a == a.b:
+        return None
+    blob = next((n for n in (a.a, a.b) if g.nodes[n].kind == "blob"), None)
+    return blob if blob is not None and len(g.incident(blob)) == 2 else None
+
+
+def _coverage_with(fit: EllipseFit, pts: np.ndarray, blob: np.ndarray) -> float:
+    """The angle (degrees, in 10-degree bins about the fit's centre) that a ring's skeleton
+    points and a blob on its rim sweep together (the blob's stretch of rim has no skeleton)."""
+    rel = np.concatenate([pts, blob]) - fit.center
+    bins = np.unique(((np.arctan2(rel[:, 1], rel[:, 0]) + math.pi) / (2 * math.pi) * 36).astype(int) % 36)
+    return len(bins) * 10.0
 
 
 def _could_be_loop(pts: np.ndarray, arc: float) -> bool:

@@ -1104,3 +1104,27 @@ def test_only_a_dot_round_end_decides_the_tail() -> None:
     assert kp._tail_end(dot, head) is dot
     two_dots = (kp._Head(0, 0, tip, 0.7, 0.80), kp._Head(1, 0, tip, 0.5, 0.75))
     assert kp._tail_end(*two_dots) is two_dots[1]  # both round: the scores decide, as before
+
+
+def test_tail_ring_thick_on_its_far_side_is_a_ring(bench_backgrounds) -> None:
+    """Loose seed 5 case 16: a pink tail ring thickened into a blob on its far side, so its
+    skeleton is two edges between the blob and the junction where the shaft leaves. The
+    skeleton alone swept 240 degrees, too little for a ring, and the shaft's start read as a
+    fork (an overlap warning); the blob's stretch of rim now counts."""
+    sk = make_case(16, Style.LOOSE, bench_backgrounds, 5)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "unseparable_overlap"]
+
+
+def test_ring_through_a_blob_with_a_barb_is_not_a_ring() -> None:
+    """Only a blob that nothing but the two ring edges touches is a stretch of rim: a head
+    blob with a barb of its own, joined twice to a junction (a slit between a barb and the
+    shaft), is not."""
+    pts = np.array([[10.0 + 8 * math.cos(t), 10.0 + 8 * math.sin(t)] for t in np.linspace(0.3, 5.2, 30)])
+    blob = kp.Node("blob", np.array([18.0, 10.0]), np.array([[17.0, 9.0], [18.0, 10.0], [18.0, 11.0]]))
+    nodes = [blob, kp.Node("junction", pts[-1].copy()), kp.Node("end", np.array([30.0, 10.0]))]
+    ring = [kp.Edge(0, 1, pts[:15]), kp.Edge(1, 0, pts[14:])]
+    assert kp._thick_rim(kp.Graph(nodes, ring, 1.5), {0, 1}) == 0
+    barbed = kp.Graph(nodes, ring + [kp.Edge(0, 2, np.array([[18.0, 10.0], [30.0, 10.0]]))], 1.5)
+    assert kp._thick_rim(barbed, {0, 1}) is None
