@@ -2193,6 +2193,14 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
                   tuple(head.tip + offset), confidence=float(head.score * conf_tail))
     parts.arrows.append((arrow, path + offset))
+    used.update(_barbs(g, head))
+
+
+def _barbs(g: Graph, head: _Head) -> list[int]:
+    """The edges of a traced arrow's head that run out to free ends from its node: a V's
+    barbs, claimed with the arrow (left over, a long barb would read as a headless shaft)."""
+    n = head.node
+    return [i for i in g.incident(n) if i != head.edge and g.other(i, n) != n and g.nodes[g.other(i, n)].kind == "end"]
 
 
 TRACE_STUB_PX = 6.0  # a free end this short (px, or TRACE_STUB_HALF_WIDTHS half-widths) off a shaft near its head is a stub

@@ -1128,3 +1128,14 @@ def test_ring_through_a_blob_with_a_barb_is_not_a_ring() -> None:
     assert kp._thick_rim(kp.Graph(nodes, ring, 1.5), {0, 1}) == 0
     barbed = kp.Graph(nodes, ring + [kp.Edge(0, 2, np.array([[18.0, 10.0], [30.0, 10.0]]))], 1.5)
     assert kp._thick_rim(barbed, {0, 1}) is None
+
+
+def test_long_barb_of_a_read_arrow_is_not_a_headless_shaft(bench_backgrounds) -> None:
+    """Loose seed 6 case 38: a green pen over a green object (split off by colour) whose V's
+    lower barb, merged with the apex's link, is 71 px long. Left unclaimed it counted as a
+    headless shaft, and the parse that read the arrow lost to one that read nothing. A
+    traced arrow claims its head's barbs."""
+    sk = make_case(38, Style.LOOSE, bench_backgrounds, 6)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
