@@ -1375,7 +1375,7 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring))
     on_rings = set().union(*(lp.nodes for lp in loops if lp.ring))
     heads = _find_heads(g, comp, used, on_circles | on_rings, on_circles)
-    heads += _corner_heads(g, comp, used, heads, on_rings)
+    heads += _corner_heads(g, comp, used, heads, on_rings, on_circles)
     for head in heads:
         used.add(head.edge)
     for lp in loops:
@@ -1803,10 +1803,11 @@ def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
 
 
 def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head],
-                  on_rings: set[int] = frozenset()) -> list[_Head]:
+                  on_rings: set[int] = frozenset(), on_circles: set[int] = frozenset()) -> list[_Head]:
     """Open V's whose one barb merged with the shaft (wide pens, narrow V's).
 
-    What is left is one barb meeting the shaft at a sharp corner near a free end: the stroke
+    What is left is one barb meeting the shaft at a sharp corner near a free end (or near a
+    node of on_circles: a rotation's barb run into its circle, the other barb lost): the stroke
     runs out along the shaft, turns back by more than 100 degrees at the apex
     (CORNER_MAX_SPREAD_DEG) and runs a barb's length to its end. A stroke that leaves a tail
     ring (a node of on_rings), or from a thick end read only as a weak head (a tail dot,
@@ -1831,6 +1832,8 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
             continue
         ends = [n for n in (e.a, e.b) if g.nodes[n].kind == "end"]
         spread = CORNER_RING_MAX_SPREAD_DEG if len(ends) == 1 and g.other(i, ends[0]) in tails else CORNER_MAX_SPREAD_DEG
+        if len(ends) == 1 and g.other(i, ends[0]) in on_circles:
+            ends.append(g.other(i, ends[0]))  # the barb's end on the circle, the shaft's free
         found = next(((c, n) for n in ends for c in [_corner_on(g, e.from_node(n), min_barb, spread)] if c is not None), None)
         if found is None:
             continue

@@ -1139,3 +1139,14 @@ def test_long_barb_of_a_read_arrow_is_not_a_headless_shaft(bench_backgrounds) ->
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_corner_head_whose_barb_runs_into_a_circle(bench_backgrounds) -> None:
+    """Loose seed 6 case 57: the V's upper barb touches the circle beside it and its lower
+    barb is a short thick stub that prunes away, so the stroke from the circle turns at the
+    apex into the shaft: a corner whose barb ends on the circle, not at a free end. The arrow
+    had been warned about as headless."""
+    sk = make_case(57, Style.LOOSE, bench_backgrounds, 6)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
