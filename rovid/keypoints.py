@@ -1889,6 +1889,7 @@ def _corner_on(g: Graph, pts: np.ndarray, min_barb: float,
 
 
 BARB_FOLDED_MIN_DEG = 50.0  # a lone barb this far from the shaft's way back pairs with a barb along the shaft
+BARB_STRAIGHT_ON_DEG = 130.0  # ... and one this far from a shaft that runs on is the stroke running on through
 BARB_MAX_HEADS = 1.6  # a barb is at most this many typical head lengths (max(14, 8.4 half-widths) px)
 
 
@@ -1928,6 +1929,8 @@ def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _He
     # from the shaft (BARB_FOLDED_MIN_DEG) has its partner drawn back along the shaft, merged
     # with it, so the shaft is the other side; at half a spread its partner is lost in the blob
     dirs = [_direction_at(g.edges[i].from_node(n), *reach) for i in barbs]
+    if onward and len(dirs) == 1 and float(np.dot(dirs[0], forward)) > math.cos(math.radians(180.0 - BARB_STRAIGHT_ON_DEG)):
+        return None  # a stroke running on through a thick spot (where a barb rejoins it) into further strokes
     if len(dirs) == 1 and float(np.dot(dirs[0], -forward)) > math.cos(math.radians(BARB_FOLDED_MIN_DEG)):
         dirs = []
     back = -forward + sum(dirs, np.zeros(2))
