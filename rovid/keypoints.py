@@ -664,6 +664,19 @@ def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
     return max(1.0, hist.argmax() / 2.0 - 0.5)
 
 
+STROKE_RIDGE_MIN_SHARE = 0.5  # a component with at least this share of its ridge no wider than a pen is strokes
+
+
+def _partly_stroke(comp: np.ndarray, dt: np.ndarray, max_width: float) -> bool:
+    """Whether a component whose typical thickness is over max_width (px) still runs mostly
+    at a pen's width (see stroke_half_width): a wide pen's V with a barb drawn back along
+    the shaft, twice as wide where the two merged, whose commonest ridge height is just
+    over the limit. An object of the ink's hue is thick nearly all through."""
+    ridge = (dt >= cv2.dilate(dt, np.ones((3, 3), np.uint8))) & (comp > 0)
+    heights = dt[ridge]
+    return len(heights) > 0 and float(np.mean(2 * (heights - 0.5) <= max_width)) >= STROKE_RIDGE_MIN_SHARE
+
+
 INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
 OBJECT_MAX_FAR_FRACTION = 0.5  # at most this fraction of what a split takes away lies away from the thick parts
 
@@ -1249,7 +1262,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
             comp = split
             dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
             hw = stroke_half_width(comp, dt)
-    if 2 * hw > config.max_stroke_width_px:
+    if 2 * hw > config.max_stroke_width_px and not _partly_stroke(comp, dt, config.max_stroke_width_px):
         return parts  # an object of the ink's hue, not a drawn stroke
     if rgb is not None and not _vivid(comp, rgb, dt, hw, entry):
         return parts  # the rim or shadow of a dull object of the ink's hue

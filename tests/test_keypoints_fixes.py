@@ -1162,3 +1162,23 @@ def test_thick_spot_the_stroke_runs_on_through_is_not_a_head(bench_backgrounds, 
     sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
+
+
+def test_stroke_twice_as_wide_where_a_barb_folds_onto_it_is_not_an_object(bench_backgrounds) -> None:
+    """Loose seed 20 case 19: a 9-px pen whose V has one barb drawn back along the shaft,
+    the two merged into a stroke 19-20 px wide. Its commonest ridge height made it wider
+    than any pen (18 px), and it was dropped as an object of the ink's hue, though 71 % of
+    its ridge is a pen's width."""
+    sk = make_case(19, Style.LOOSE, bench_backgrounds, 20)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+def test_thick_object_is_not_partly_stroke() -> None:
+    disk = np.zeros((80, 80), np.uint8)
+    cv2.circle(disk, (40, 40), 30, 1, -1)
+    assert not kp._partly_stroke(disk, cv2.distanceTransform(disk, cv2.DIST_L2, 5), 18.0)
+    bar = np.zeros((60, 200), np.uint8)
+    cv2.line(bar, (10, 30), (190, 30), 1, 9)
+    cv2.rectangle(bar, (60, 20), (110, 40), 1, -1)  # a 21-px stretch where a barb folded on
+    dt = cv2.distanceTransform(bar, cv2.DIST_L2, 5)
+    assert kp._partly_stroke(bar, dt, 18.0)
