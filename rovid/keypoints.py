@@ -1597,7 +1597,7 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int],
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 2 and node.kind == "blob":
-            head = _barbed_blob_head(g, comp, n, inc)
+            head = _barbed_blob_head(g, comp, n, inc, on_circles)
             if head is not None:
                 heads.append(head)
     return heads
@@ -1906,12 +1906,18 @@ BARB_STRAIGHT_ON_DEG = 130.0  # ... and one this far from a shaft that runs on i
 BARB_MAX_HEADS = 1.6  # a barb is at most this many typical head lengths (max(14, 8.4 half-widths) px)
 
 
-def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
-    """A V whose apex thickened into a blob: one shaft, the rest short free barbs.
+def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int],
+                      on_circles: set[int] = frozenset()) -> _Head | None:
+    """A V whose apex thickened into a blob: one shaft, the rest short free barbs (or a
+    barb's length into a node of on_circles, when a free edge too long for a barb is the
+    shaft: a V's barb touching the circle beside it, not a short arrow drawn from its rim).
 
     The tip is the ink farthest along the shaft's direction of travel, less the half-width.
     """
-    onward = [i for i in inc if g.nodes[g.other(i, n)].kind != "end"]  # to a tail ring or on along the shaft
+    longest = BARB_MAX_HEADS * _head_length(g.half_width)
+    free_shaft = any(g.nodes[g.other(i, n)].kind == "end" and g.edges[i].length > longest for i in inc)
+    onward = [i for i in inc if g.nodes[g.other(i, n)].kind != "end"  # to a tail ring or on along the shaft
+              and not (free_shaft and g.other(i, n) in on_circles and g.edges[i].length <= longest)]
     if len(onward) > 1:
         return None
     shaft = onward[0] if onward else max(inc, key=lambda i: g.edges[i].length)
@@ -1926,7 +1932,6 @@ def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _He
     # barbs are shorter than the shaft (when the shaft runs on into a ring or further strokes
     # its own edge may be short) and never longer than a head's barbs: a longer one is the
     # shaft going on through a thick spot
-    longest = BARB_MAX_HEADS * _head_length(g.half_width)
     if not onward:
         longest = min(longest, 0.8 * g.edges[shaft].length)
     if any(g.edges[i].length > longest for i in barbs):

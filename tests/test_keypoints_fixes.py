@@ -1182,3 +1182,17 @@ def test_thick_object_is_not_partly_stroke() -> None:
     cv2.rectangle(bar, (60, 20), (110, 40), 1, -1)  # a 21-px stretch where a barb folded on
     dt = cv2.distanceTransform(bar, cv2.DIST_L2, 5)
     assert kp._partly_stroke(bar, dt, 18.0)
+
+
+@pytest.mark.parametrize("seed, case", [(26, 41), (2, 39), (55, 0)])
+def test_barbed_blob_whose_barb_runs_into_a_circle(bench_backgrounds, seed: int, case: int) -> None:
+    """Loose seed 26 case 41: the V's apex is a blob, one barb swallowed by it and the other
+    touching the circle beside it. The edge into the circle was taken for the shaft running
+    on (to a tail ring, say), the real shaft then too long for a barb, and the arrow was
+    warned about as headless. A barb's length into a circle is a barb when a free edge too
+    long for one is the shaft; short arrows drawn from a circle's rim, whose edge into the
+    circle is their shaft (seed 2 case 39, seed 55 case 0), are read as before."""
+    sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
