@@ -1396,9 +1396,10 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
             parts.circles.append(Circle(tuple(lp.fit.center + offset), lp.fit.radius,
                                         confidence=_circle_confidence(lp.fit)))
     demoted: set[int] = set()
+    traced: set[int] = set()
     for head in sorted(heads, key=lambda h: -h.score):
         if head.node not in demoted:
-            _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts, demoted)
+            _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts, demoted, traced)
     for i, e in enumerate(g.edges):
         if i not in used and e.length > 0:
             parts.leftovers.append(e.pts + offset)
@@ -2163,21 +2164,26 @@ HEAD_SCORE_MARGIN = 0.1  # ... or else the clearly better one (and then the less
 
 def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], used: set[int],
                  heads: list[_Head], offset: np.ndarray, config: KeypointConfig, parts: _Parts,
-                 demoted: set[int]) -> None:
+                 demoted: set[int], traced: set[int]) -> None:
     """Follow the shaft from the head to the tail and record the arrow.
 
-    Heads are traced best first; when the shaft ends in another, clearly weaker head, that
-    end becomes the tail (its node goes into demoted); heads of similar strength at both ends
-    are an overlap warning.
+    Heads are traced best first (their nodes go into traced); when the shaft ends in another,
+    clearly weaker head, that end becomes the tail (its node goes into demoted); heads of
+    similar strength at both ends are an overlap warning. The shaft may run on into the
+    edge that another head leaves by (every head's edge is taken up front) when that head is
+    not yet traced or was demoted.
     """
     n, e = head.node, head.edge
+    traced.add(n)
     chain = [g.edges[e].from_node(n)]
     cur = g.other(e, n)
     head_nodes = {h.node for h in heads}
+    into_head = {h.edge: h.node for h in heads if h.node not in traced or h.node in demoted}
     walked = []
     while True:
         loop = next((lp for lp in loops if cur in lp.nodes), None)
-        rest = [i for i in g.incident(cur) if i not in used]
+        rest = [i for i in g.incident(cur) if i not in used
+                or (i in into_head and i not in walked and g.other(i, cur) == into_head[i])]
         if loop is not None or g.nodes[cur].kind == "end" or not rest or cur in head_nodes:
             break
         if len(rest) > 1 and sum(g.edges[i].length for i in [e] + walked) <= _head_length(g.half_width):
@@ -2200,7 +2206,7 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         elif tail_end is head:
             demoted.add(n)  # this end is the tail dot: trace the arrow from the other end
             used.difference_update(walked)
-            _trace_arrow(g, comp, other, loops, used, heads, offset, config, parts, demoted)
+            _trace_arrow(g, comp, other, loops, used, heads, offset, config, parts, demoted, traced)
             demoted.add(other.node)  # traced: not again
             return
     if cur in head_nodes and cur not in demoted:

@@ -1196,3 +1196,15 @@ def test_barbed_blob_whose_barb_runs_into_a_circle(bench_backgrounds, seed: int,
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_shaft_runs_on_into_the_edge_of_the_head_at_its_other_end(bench_backgrounds) -> None:
+    """Loose seed 96 case 10: a V whose right barb folds back along the shaft leaves a blob
+    where the barb rejoins it, between the V's corner and the tail dot. Every head's edge is
+    taken up front, so the trace from the corner stopped at the blob, short of the dot's
+    edge, and the dot, traced on its own, made a second, reversed arrow. A shaft now runs on
+    into the edge of a head not yet traced (or demoted), and its two ends are weighed."""
+    sk = make_case(10, Style.LOOSE, bench_backgrounds, 96)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 5.0)
+    assert len([s for st in ins.steps for s in st.symbols]) == 1
