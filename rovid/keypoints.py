@@ -2762,6 +2762,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
             grown = bridge_gaps(grown, others, config.digit_max_size_px)
         if grown is not mask:
             mask, found = grown, None
+    parsed: list[_Parts] = []
     for x, y, w, h, comp in ink_components(mask, config.min_ink_area_px, found=found):
         region = Region(x, y, x + w, y + h)
         if max(w, h) <= config.digit_max_size_px:
@@ -2772,6 +2773,10 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near, entry)
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
+        parsed.append(parts)
+    if rgb is not None:
+        parsed += _circles_from_arcs(parsed, rgb, mask, config)
+    for parts in parsed:
         if parts.cues is not None:
             cues.update(_symbol_cues(parts, len(circles)))
         arrows += parts.arrows
@@ -2859,6 +2864,55 @@ def _broken_circle(pts: np.ndarray, rgb: np.ndarray, mask: np.ndarray, hw: float
         return None
     return Circle((float(fit.center[0]), float(fit.center[1])), fit.radius,
                   confidence=float(np.clip(1.0 - fit.residual / 0.25, 0.0, 1.0) * fit.coverage_deg / 360.0))
+
+
+def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, config: KeypointConfig) -> list[_Parts]:
+    """Circles drawn so thin that blending broke them into arcs too far apart to bridge:
+    leftover strokes of a colour's components (image pixels) longer than a digit, longest
+    first, each gathering the others that lie on one ellipse with it (within ARC_MAX_RESIDUAL,
+    its sweep growing), become a circle when together they sweep a circle's angle, or an
+    arc's (BROKEN_CIRCLE_MIN_DEG) with the frame showing the ink along the rest of the rim
+    (see _broken_circle). The arcs are taken from the leftovers; one part per circle is returned."""
+    pieces = [(k, pts) for k, parts in enumerate(parsed) for pts in parts.leftovers
+              if float(np.hypot(*np.diff(pts, axis=0).T).sum()) > config.digit_max_size_px]
+    if len(pieces) < 2:
+        return []
+    pieces.sort(key=lambda piece: -len(piece[1]))
+    taken: set[int] = set()
+    out = []
+    for i, (_, first) in enumerate(pieces):
+        if i in taken:
+            continue
+        group, fit = [i], fit_ellipse(first)
+        for j, (_, pts) in enumerate(pieces):
+            if j in taken or j in group or fit is None:
+                continue
+            both = fit_ellipse(np.concatenate([pieces[g][1] for g in group] + [pts]))
+            if both is not None and both.residual <= ARC_MAX_RESIDUAL and both.coverage_deg > fit.coverage_deg:
+                group, fit = group + [j], both
+        if len(group) < 2:
+            continue
+        hw = max(parsed[pieces[g][0]].half_width for g in group)
+        pts = np.concatenate([pieces[g][1] for g in group])
+        if fit.radius < max(13.0, 4.6 * hw):
+            continue
+        if fit.coverage_deg >= config.min_circle_coverage_deg:
+            circle = Circle((float(fit.center[0]), float(fit.center[1])), fit.radius, confidence=_circle_confidence(fit))
+        else:
+            circle = _broken_circle(pts, rgb, mask, hw, config)
+        if circle is None:
+            continue
+        taken |= set(group)
+        claimed = {id(pieces[g][1]) for g in group}
+        for parts in parsed:
+            parts.leftovers = [p for p in parts.leftovers if id(p) not in claimed]
+        out.append(_Parts(circles=[circle], half_width=hw))
+    return out
+
+
+# arcs of one drawn circle fit an ellipse together closely (0.01-0.03); a same-hue object's
+# rim pieces, each straight or bent at a corner, fit one only loosely (0.07 and up)
+ARC_MAX_RESIDUAL = 0.05
 
 
 def _could_be_arc(pts: np.ndarray) -> bool:

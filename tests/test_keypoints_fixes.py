@@ -1208,3 +1208,15 @@ def test_shaft_runs_on_into_the_edge_of_the_head_at_its_other_end(bench_backgrou
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 5.0)
     assert len([s for st in ins.steps for s in st.symbols]) == 1
+
+
+@pytest.mark.parametrize("seed, case", [(0, 39), (6, 47)])
+def test_circle_broken_into_arcs_apart_is_one_circle(bench_backgrounds, seed: int, case: int) -> None:
+    """Loose seeds 0 case 39 and 6 case 47: a 2-px circle over wood blended into arcs too far
+    apart to bridge, each warned about as a headless stroke. Arcs of one colour that fit one
+    ellipse closely and together sweep a circle are one. (A dark blue object's rim pieces
+    beside a blue circle, which fit one loosely, stay apart: procedural seed 101 case 2.)"""
+    sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
