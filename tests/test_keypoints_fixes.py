@@ -1220,3 +1220,14 @@ def test_circle_broken_into_arcs_apart_is_one_circle(bench_backgrounds, seed: in
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_corner_head_of_a_v_folded_at_its_full_spread(bench_backgrounds) -> None:
+    """Loose seed 61 case 51: a V whose right barb folded onto the shaft leaves its left barb
+    82 degrees from the shaft, over the 80 that corner heads allowed, and the arrow was
+    warned about as headless. A folded V's lone barb lies at the V's full spread from the
+    shaft, up to 90 degrees."""
+    sk = make_case(51, Style.LOOSE, bench_backgrounds, 61)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
