@@ -1598,7 +1598,7 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int],
             if head is not None:
                 heads.append(head)
         elif len(inc) >= 2 and node.kind == "blob":
-            head = _barbed_blob_head(g, comp, n, inc, on_circles)
+            head = _barbed_blob_head(g, comp, n, inc, on_circles, on_loops)
             if head is not None:
                 heads.append(head)
     return heads
@@ -1903,15 +1903,16 @@ def _corner_on(g: Graph, pts: np.ndarray, min_barb: float,
 
 
 BARB_FOLDED_MIN_DEG = 50.0  # a lone barb this far from the shaft's way back pairs with a barb along the shaft
-BARB_STRAIGHT_ON_DEG = 130.0  # ... and one this far from a shaft that runs on is the stroke running on through
+BARB_STRAIGHT_ON_DEG = 130.0  # ... and one this far from a shaft that runs on (not from a circle or ring) is the stroke running on
 BARB_MAX_HEADS = 1.6  # a barb is at most this many typical head lengths (max(14, 8.4 half-widths) px)
 
 
 def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int],
-                      on_circles: set[int] = frozenset()) -> _Head | None:
+                      on_circles: set[int] = frozenset(), on_loops: set[int] = frozenset()) -> _Head | None:
     """A V whose apex thickened into a blob: one shaft, the rest short free barbs (or a
     barb's length into a node of on_circles, when a free edge too long for a barb is the
     shaft: a V's barb touching the circle beside it, not a short arrow drawn from its rim).
+    on_loops: the nodes of circles and tail rings, where a shaft may start.
 
     The tip is the ink farthest along the shaft's direction of travel, less the half-width.
     """
@@ -1948,7 +1949,8 @@ def _barbed_blob_head(g: Graph, comp: np.ndarray, n: int, inc: list[int],
     # from the shaft (BARB_FOLDED_MIN_DEG) has its partner drawn back along the shaft, merged
     # with it, so the shaft is the other side; at half a spread its partner is lost in the blob
     dirs = [_direction_at(g.edges[i].from_node(n), *reach) for i in barbs]
-    if onward and len(dirs) == 1 and float(np.dot(dirs[0], forward)) > math.cos(math.radians(180.0 - BARB_STRAIGHT_ON_DEG)):
+    if (onward and g.other(shaft, n) not in on_loops and len(dirs) == 1
+            and float(np.dot(dirs[0], forward)) > math.cos(math.radians(180.0 - BARB_STRAIGHT_ON_DEG))):
         return None  # a stroke running on through a thick spot (where a barb rejoins it) into further strokes
     if len(dirs) == 1 and float(np.dot(dirs[0], -forward)) > math.cos(math.radians(BARB_FOLDED_MIN_DEG)):
         dirs = []

@@ -1152,13 +1152,14 @@ def test_corner_head_whose_barb_runs_into_a_circle(bench_backgrounds) -> None:
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
 
 
-@pytest.mark.parametrize("seed, case", [(8, 56), (20, 25)])
+@pytest.mark.parametrize("seed, case", [(8, 56), (20, 25), (104, 33)])
 def test_thick_spot_the_stroke_runs_on_through_is_not_a_head(bench_backgrounds, seed: int, case: int) -> None:
     """Loose seed 8 case 56: a wide V's lower barb drawn back beside the shaft rejoins it in
     a blob, closing a slit. That blob, its lone "barb" the shaft running on 141 degrees from
     the slit into the apex's blob, had read as a second head, and the arrow as two heads on
     one shaft. Seed 20 case 25 is a V whose barb folded along a curved shaft, 136 degrees
-    from its other barb, but with nothing beyond: still a head."""
+    from its other barb, but with nothing beyond: still a head; and seed 104 case 33 a wide
+    V 133 degrees from a shaft drawn from a circle's rim, which does not run on."""
     sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
