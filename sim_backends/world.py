@@ -38,6 +38,7 @@ from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 log = logging.getLogger(__name__)
 WORLD_KEY = "sim.world"
 PHYSICS_PRIORITY = 25  # SCHED_FIFO; control loops run at 20
+MAX_CATCH_UP_S = 0.1  # further behind wall time than this (2 control periods), the physics drops the backlog
 
 
 @dataclass(frozen=True)
@@ -163,11 +164,21 @@ class SimWorld:
             delay = self._wall_start + (self._steps + 1) * self.dt - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+            elif -delay > MAX_CATCH_UP_S:
+                self._drop_backlog(-delay)
             with self.lock:
                 if self.client < 0:
                     return
                 p.stepSimulation(physicsClientId=self.client)
                 self._steps += 1
+
+    def _drop_backlog(self, lag: float) -> None:
+        """Resume from now after a long stall (another thread held the GIL or the world lock,
+        e.g. loading a URDF): stepping through the backlog would hand out readings older than
+        the control loop's stale-state limit until it caught up. Short lags (threads taking
+        turns on the GIL) are caught up instead, so the arm keeps pace with its setpoints."""
+        self._wall_start += lag
+        log.debug("sim physics was %.3f s behind wall time; resuming from now", lag)
 
     def render(self, width: int, height: int, view: list[float], projection: list[float],
                who: str) -> tuple[float, NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32]]:

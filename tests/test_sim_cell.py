@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -145,3 +147,23 @@ def test_drawer_slides_on_its_joint(sim_cell: Cell) -> None:
     assert 0.02 < opened < 0.18
     world.settle(1.0)
     assert world.drawer_opening() == pytest.approx(opened, abs=0.03), "friction stops the drawer"
+
+
+def test_realtime_physics_resumes_from_now_after_a_stall() -> None:
+    """A thread that holds the world for 0.6 s (a URDF load does, with the GIL): the physics
+    does not fast-forward through the missed time, so readings are fresh right after."""
+    config = resolve_config("sim", None, "xarm6")
+    config.sections["sim"].update(realtime=True, objects=0, distractors=0, drawer=False)
+    cell = build_cell(config)
+    cell.connect()
+    try:
+        world, arm = world_of(cell), next(iter(cell.arms.values()))
+        before = world.time
+        with world.lock:
+            time.sleep(0.6)
+        time.sleep(0.1)
+        assert world.time - before < 0.3, f"sim time ran {world.time - before:.3f} s through a 0.7 s wall span"
+        age = time.monotonic() - arm.read_state().timestamp
+        assert age < 0.05, f"the arm state is {age:.3f} s old after the stall"
+    finally:
+        cell.close()
