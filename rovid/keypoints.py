@@ -1232,6 +1232,7 @@ class _Head:
     score: float
     roundness: float = 0.0  # of a thick head's shape (see _roundness); 0 for open heads
     area: float = 0.0  # of a thick head's shape, in squared head lengths (see _head_length); 0 for open heads
+    corner: bool = False  # read off a stroke's sharp turn (see _corner_heads), not off a head's shape
 
 
 @dataclass
@@ -1868,7 +1869,7 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
             if h.edge == i:
                 h.edge = len(g.edges) - 1
         used.add(i)
-        out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6))
+        out.append(_Head(apex_node, len(g.edges) - 1, apex + forward * max(0.0, reach - hw), 0.6, corner=True))
     return out
 
 
@@ -2205,6 +2206,10 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
         tail_end = _tail_end(head, other)
         if tail_end is other:
             demoted.add(cur)
+        elif tail_end is head and head.corner:
+            # a tail ring's hook: the walk ran the whole shaft, record it from the other end
+            demoted.update((n, cur))
+            chain, head, cur = [c[::-1] for c in chain[::-1]], other, n
         elif tail_end is head:
             demoted.add(n)  # this end is the tail dot: trace the arrow from the other end
             used.difference_update(walked)
@@ -2242,11 +2247,16 @@ TRACE_STUB_HALF_WIDTHS = 3.0
 def _tail_end(head: _Head, other: _Head) -> _Head | None:
     """Of a shaft's two ends that both read as heads (head traced first, the surer), the one
     that is its tail, or None when they cannot be told apart. A small filled "head" as round
-    as a dot against one that is not is a dot; a thick end smaller than any filled head, and
+    as a dot against one that is not is a dot; a corner against a filled head (no dot) is a tail
+    ring broken open into a hook; a thick end smaller than any filled head, and
     far smaller than a clear one at the other end, is a hand's slow start."""
     round_ends = [h for h in (head, other) if h.roundness > DOT_ROUNDNESS]
     if len(round_ends) == 1:
         return round_ends[0]  # a dot read as a small filled head, against a head that is not round
+    corners = [h for h in (head, other) if h.corner]
+    filled = [h for h in (head, other) if h.roundness > 0 and h.score >= CORNER_DOT_MAX_SCORE]
+    if len(corners) == 1 and len(filled) == 1 and corners[0] is not filled[0]:
+        return corners[0]  # a stroke's turn against a filled head that is no tail dot: a tail ring broken open
     small, large = sorted((head, other), key=lambda h: h.area)
     if 0 < small.area < min(HEAD_MIN_AREA, HEAD_AREA_RATIO * large.area) and large.score >= HEAD_AREA_MIN_SCORE:
         return small  # a thick end far smaller than a clear head at the other: a hand's thick start

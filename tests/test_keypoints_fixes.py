@@ -1232,3 +1232,16 @@ def test_corner_head_of_a_v_folded_at_its_full_spread(bench_backgrounds) -> None
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
     assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+def test_tail_ring_broken_into_a_hook_is_the_tail_of_a_filled_head(bench_backgrounds) -> None:
+    """Geometric seed 88 case 24: a short pink arrow over wood whose tail ring broke open into
+    a hook. The hook's turn reads as a corner head (an open V with one barb merged into the
+    shaft), surer than the faint filled triangle at the other end, and the arrow came out
+    reversed once the corner's trace could run on into the triangle's edge. A corner against
+    a filled head that is no tail dot is the tail: its trace is recorded from the other end."""
+    sk = make_case(24, Style.GEOMETRIC, bench_backgrounds, 88)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    (arrow,) = ins.steps[2].symbols
+    assert np.hypot(*(np.array(arrow.head) - sk.truth.steps[2].symbols[0].head)) < 3.0
