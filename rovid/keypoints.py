@@ -2255,7 +2255,7 @@ def _tail_end(head: _Head, other: _Head) -> _Head | None:
         return round_ends[0]  # a dot read as a small filled head, against a head that is not round
     corners = [h for h in (head, other) if h.corner]
     filled = [h for h in (head, other) if h.roundness > 0 and h.score >= CORNER_DOT_MAX_SCORE]
-    if len(corners) == 1 and len(filled) == 1 and corners[0] is not filled[0]:
+    if len(corners) == 1 and len(filled) == 1:  # (a corner's roundness is 0: never filled)
         return corners[0]  # a stroke's turn against a filled head that is no tail dot: a tail ring broken open
     small, large = sorted((head, other), key=lambda h: h.area)
     if 0 < small.area < min(HEAD_MIN_AREA, HEAD_AREA_RATIO * large.area) and large.score >= HEAD_AREA_MIN_SCORE:
