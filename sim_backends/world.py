@@ -38,7 +38,7 @@ from sim_backends.scene import ObjectSpec, Scene, build_tabletop, place_object
 log = logging.getLogger(__name__)
 WORLD_KEY = "sim.world"
 PHYSICS_PRIORITY = 25  # SCHED_FIFO; control loops run at 20
-MAX_CATCH_UP_S = 0.1  # further behind wall time than this (2 control periods), the physics drops the backlog
+MAX_CATCH_UP_S = 0.15  # further behind than the control loop's default stale-state limit (3 periods at 20 Hz), drop the backlog
 
 
 @dataclass(frozen=True)
@@ -175,8 +175,9 @@ class SimWorld:
     def _drop_backlog(self, lag: float) -> None:
         """Resume from now after a long stall (another thread held the GIL or the world lock,
         e.g. loading a URDF): stepping through the backlog would hand out readings older than
-        the control loop's stale-state limit until it caught up. Short lags (threads taking
-        turns on the GIL) are caught up instead, so the arm keeps pace with its setpoints."""
+        the control loop's stale-state limit until it caught up. Lags within that limit
+        (threads taking turns on the GIL) are caught up, so the arm keeps pace with its
+        setpoints."""
         self._wall_start += lag
         log.debug("sim physics was %.3f s behind wall time; resuming from now", lag)
 
