@@ -1790,6 +1790,11 @@ CORNER_RING_MAX_SPREAD_DEG = 105.0  # widest angle at a corner head on a stroke 
 CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 
 
+def _weak_thick_head(h: _Head) -> bool:
+    """Whether a thick end read as a head is so weak that, against a corner, it is a tail dot."""
+    return h.roundness > 0 and h.score < CORNER_DOT_MAX_SCORE
+
+
 def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
     """At a junction of a free barb, a shaft and a short free stub, the stub is the apex of a
     V whose other barb merged with the shaft: drop it and join barb and shaft, so that the
@@ -1834,7 +1839,7 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
     """
     hw = g.half_width
     min_barb = 1.5 * hw + max(3.0, CORNER_MIN_BARB_SPAN * hw)  # the least distance of a corner from the free end, px
-    weak = [h.roundness > 0 and h.score < CORNER_DOT_MAX_SCORE for h in heads]
+    weak = [_weak_thick_head(h) for h in heads]
     dots = [h for h, w in zip(heads, weak) if w]
     sure = [h for h, w in zip(heads, weak) if not w]
     head_nodes = {h.node for h in sure}
@@ -2254,7 +2259,7 @@ def _tail_end(head: _Head, other: _Head) -> _Head | None:
     if len(round_ends) == 1:
         return round_ends[0]  # a dot read as a small filled head, against a head that is not round
     corners = [h for h in (head, other) if h.corner]
-    filled = [h for h in (head, other) if h.roundness > 0 and h.score >= CORNER_DOT_MAX_SCORE]
+    filled = [h for h in (head, other) if h.roundness > 0 and not _weak_thick_head(h)]
     if len(corners) == 1 and len(filled) == 1:  # (a corner's roundness is 0: never filled)
         return corners[0]  # a stroke's turn against a filled head that is no tail dot: a tail ring broken open
     small, large = sorted((head, other), key=lambda h: h.area)
