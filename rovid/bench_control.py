@@ -76,6 +76,7 @@ def _report(stats: LoopStats, rate_hz: float, seconds: float, arm: str, busy: bo
         "other_core_busy": busy,
         "period_dev_ms": _percentiles([abs(d) for d in stats.period_deviation], 1e3, ("p50", "p99", "max")),
         "overruns": stats.overruns,
+        "skipped": stats.skipped,
         "compute_ms": _percentiles(stats.compute, 1e3, ("p50", "p99")),
         "ik_us": _percentiles(stats.ik_us, 1.0, ("p50",)),
         "ruckig_us": _percentiles(stats.ruckig_us, 1.0, ("p50",)),
@@ -89,6 +90,6 @@ def print_control_report(r: dict[str, Any]) -> None:
           f"{', other core busy' if r['other_core_busy'] else ''}")
     d, c = r["period_dev_ms"], r["compute_ms"]
     print(f"  period deviation  p50 {d['p50']:.3f} ms  p99 {d['p99']:.3f} ms  max {d['max']:.3f} ms")
-    print(f"  compute per cycle p50 {c['p50']:.3f} ms  p99 {c['p99']:.3f} ms   overruns {r['overruns']}")
+    print(f"  compute per cycle p50 {c['p50']:.3f} ms  p99 {c['p99']:.3f} ms   overruns {r['overruns']}  skipped {r['skipped']}")
     print(f"  IK check p50 {r['ik_us']['p50']:.0f} us   Ruckig p50 {r['ruckig_us']['p50']:.1f} us")
     print(f"  tracking error mean {r['tracking_error_mm']['mean']:.2f} mm  max {r['tracking_error_mm']['max']:.2f} mm")

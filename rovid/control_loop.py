@@ -1,24 +1,29 @@
 """The 20 Hz delta end-effector control loop (the paper's keypoint-conditioned policy).
 
 A dedicated thread wakes on absolute deadlines (t0 + k * period, so no drift) of the cell
-clock. Each cycle: read the state -> safety checks -> keypoint cost to the current waypoint
--> advance when L <= epsilon -> next setpoint from Ruckig (velocity / acceleration / jerk
-limited) -> check the setpoint -> send the TCP delta.
+clock; deadlines that passed while a cycle was held up are skipped (counted in
+``LoopStats.skipped``), never caught up back to back. Each cycle: read the state -> safety
+checks -> keypoint cost to the current waypoint -> advance when L <= epsilon -> next
+setpoint from Ruckig (velocity / acceleration / jerk limited) -> check the setpoint -> send
+the TCP delta.
 
 Ruckig runs in a 6-D space: TCP position [m] and the rotation vector [rad] of the TCP
 orientation relative to the segment's start. It is re-planned every cycle (targets can move
 on), with its state seeded from the measured pose at every segment start and after every
 stop; in between it continues from its own last output, because the driver applies each
 delta to its servo target (seeding from a lagging measurement each cycle would make the
-commanded path creep behind). The measured TCP is checked against the setpoint every cycle:
-more than ``max_tracking_error`` apart stops the arm.
+commanded path creep behind). The measured TCP is checked every cycle against the setpoint
+in force when it was measured (``CommandHistory``): more than ``max_tracking_error`` apart
+stops the arm.
 """
 
 from __future__ import annotations
 
+import bisect
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -73,6 +78,7 @@ class LoopStats:
 
     cycles: int = 0
     overruns: int = 0
+    skipped: int = 0  # cycles whose deadline had passed before the loop woke (not run)
     period_deviation: list[float] = field(default_factory=list)  # wall-clock wake - deadline
     compute: list[float] = field(default_factory=list)  # wake -> command sent
     ruckig_us: list[float] = field(default_factory=list)
@@ -86,6 +92,30 @@ class LoopStats:
         series = getattr(self, name)
         if len(series) < self.max_samples:
             series.append(value)
+
+
+class CommandHistory:
+    """The TCP positions [m] commanded over the last ``keep`` seconds, by when each was sent
+    (cell clock [s]). A state is checked against the setpoint in force when it was measured:
+    a reading that arrives late (within the stale-state limit) is not compared with the
+    setpoints sent after it was taken, which would add the speed times its age to the error."""
+
+    def __init__(self, t0: float, position: np.ndarray, keep: float):
+        self._times, self._positions = deque([t0]), deque([position.copy()])
+        self._keep = keep
+
+    def add(self, t: float, position: np.ndarray) -> None:
+        self._times.append(t)
+        self._positions.append(position.copy())
+        while len(self._times) > 1 and self._times[1] <= t - self._keep:
+            self._times.popleft()
+            self._positions.popleft()
+
+    def at(self, t: float) -> np.ndarray:
+        """The last position sent before ``t`` (the oldest kept, for an older ``t``); a cycle
+        sends after it reads, so a reading never meets the setpoint of its own cycle."""
+        i = bisect.bisect_left(self._times, t) - 1
+        return self._positions[max(i, 0)]
 
 
 class ControlLoop:
@@ -117,9 +147,13 @@ class ControlLoop:
         """Run ``steps`` in order on the loop thread; raises ``MotionAborted`` on any stop."""
         error: list[BaseException] = []
         self._cancel.clear()
+        skipped = self.stats.skipped
         thread = threading.Thread(target=self._run_steps, args=(steps, error), name=f"control-{self.arm.name}", daemon=True)
         thread.start()
         thread.join()
+        if self.stats.skipped > skipped:
+            log.warning("arm %s: %d control cycle(s) skipped: the loop thread woke past their deadlines "
+                        "(another thread held it up)", self.arm.name, self.stats.skipped - skipped)
         if error:
             raise error[0]
         return self.stats
@@ -199,10 +233,11 @@ class ControlLoop:
         index, waypoints = 0, segment.waypoints
         self._set_target(waypoints, 0)
         t0, wall0 = self.clock.now(), time.perf_counter()
+        commanded = CommandHistory(t0, start_pose[:3, 3], (self.limits.stale_periods + 1) * period)
         deadline_index = 0
         waypoint_deadline = t0 + self.config.segment_timeout
         while True:
-            deadline_index += 1
+            deadline_index += 1 + self._missed(t0, deadline_index)
             deadline = t0 + deadline_index * period
             self.clock.sleep_until(deadline)
             wake = time.perf_counter()
@@ -214,7 +249,7 @@ class ControlLoop:
             state = self.arm.read_state()
             self.safety.check_state(state, self.clock.now())
             self.stats.add("path", state.tcp_position.copy())
-            error = float(np.linalg.norm(state.tcp_position - setpoint[:3, 3]))
+            error = float(np.linalg.norm(state.tcp_position - commanded.at(state.timestamp)))
             self.stats.add("tracking_error", error)
             if error > self.config.max_tracking_error:
                 raise SafetyViolation("tracking", f"the TCP is {error * 1000:.1f} mm off the setpoint (limit "
@@ -238,6 +273,7 @@ class ControlLoop:
                 self.stats.add("ik_us", self.safety.joint_check.last_ik_us)
             sent = self.arm.command_tcp_delta(delta, period)
             setpoint = sent.apply(setpoint)
+            commanded.add(self.clock.now(), setpoint[:3, 3])
             self.stats.add("setpoints", setpoint[:3, 3].copy())
             if not np.allclose(sent.translation, delta.translation, atol=1e-7):
                 self._inp.current_position = self._to_vector(setpoint)  # the driver capped it: follow what it got
@@ -246,6 +282,14 @@ class ControlLoop:
             self.stats.cycles += 1
             if compute > period:
                 self.stats.overruns += 1
+
+    def _missed(self, t0: float, index: int) -> int:
+        """Deadlines after ``index`` already past (the thread was held up): they are skipped,
+        not caught up, because catching up would send their deltas back to back, a burst of
+        motion faster than every velocity limit allows."""
+        missed = max(0, int((self.clock.now() - t0) / self.config.period) - index)
+        self.stats.skipped += missed
+        return missed
 
     def _settled(self) -> bool:
         return bool(np.linalg.norm(self._out.new_velocity[:3]) < self.config.settle_speed and self._last_result == Result.Finished)
