@@ -40,7 +40,7 @@ def test_submit_events_succeeded_with_real_motion(tmp_path: Path, sketch: bytes)
         assert reply["state"] == "queued" and len(reply["job_id"]) == 16
         assert d.submit(sketch, request_id="r-1")["job_id"] == reply["job_id"], "a retried request_id is the same job"
         record = d.wait_state(reply["job_id"], ("succeeded", "failed"))
-        assert record["state"] == "succeeded", record
+        assert record["state"] == "succeeded", (record.get("reason"), record.get("error"), d.log_tail())
         time.sleep(0.5)
         mine = [e["state"] for e in events if e["job_id"] == reply["job_id"]]
         assert mine[0] == "queued" and mine[1] == "planning" and "executing" in mine and mine[-1] == "succeeded"
@@ -105,8 +105,10 @@ def test_two_clients_at_once_are_both_queued_fifo(dry: DaemonProcess, sketch: by
 def test_rate_limit_and_cancel_queued(dry: DaemonProcess, sketch: bytes) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(8) as pool:  # 40 at once: well past the burst of 20 whatever the machine's speed
-        codes = list(pool.map(lambda _: dry.submit(sketch, client="spammer").get("error", {}).get("code", "queued"), range(40)))
+    codes: list[str] = []
+    with ThreadPoolExecutor(8) as pool:  # 8 at a time, past the burst of 20 and the refill of 5/s on a machine of any speed
+        while "rate_limited" not in codes and len(codes) < 400:
+            codes += pool.map(lambda _: dry.submit(sketch, client="spammer").get("error", {}).get("code", "queued"), range(40))
     assert "rate_limited" in codes and "queued" in codes
     unknown = dry.json("jobs/nope/cancel")
     assert unknown["error"]["code"] == "unknown_job"
