@@ -208,9 +208,9 @@ class SimWorld:
         """Return once sim time reaches ``t``: step there now, or (realtime) wait for the
         physics thread."""
         if self.config.realtime:
-            while self.time < t - 1e-9:
+            while (left := t - self.time) > 1e-9:  # read once: the physics thread moves it on meanwhile
                 self.require_open("sim clock")
-                time.sleep(min(self.dt, t - self.time))
+                time.sleep(min(self.dt, left))
             return
         with self.lock:
             client = self.require_open("sim clock")

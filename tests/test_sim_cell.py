@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -165,5 +166,24 @@ def test_realtime_physics_resumes_from_now_after_a_stall() -> None:
         assert world.time - before < 0.3, f"sim time ran {world.time - before:.3f} s through a 0.7 s wall span"
         age = time.monotonic() - arm.read_state().timestamp
         assert age < 0.05, f"the arm state is {age:.3f} s old after the stall"
+    finally:
+        cell.close()
+
+
+def test_realtime_wait_survives_the_physics_thread_stepping_past_the_target() -> None:
+    """advance_to in real time reads the sim time once per wait: read twice, the physics
+    thread could step past the target in between and the wait slept a negative time
+    (ValueError, a daemon job failed with it as an internal error)."""
+    config = resolve_config("sim", None, "xarm6")
+    config.sections["sim"].update(realtime=True, objects=0, distractors=0, drawer=False)
+    cell = build_cell(config)
+    cell.connect()
+    try:
+        world = world_of(cell)
+        target = world.time + 0.5
+        readings = iter([target - world.dt / 2, target + world.dt])  # the step lands between two reads
+
+        with mock.patch.object(type(world), "time", property(lambda self: next(readings, target + 1.0))):
+            world.advance_to(target)
     finally:
         cell.close()
