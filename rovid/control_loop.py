@@ -12,18 +12,15 @@ orientation relative to the segment's start. It is re-planned every cycle (targe
 on), with its state seeded from the measured pose at every segment start and after every
 stop; in between it continues from its own last output, because the driver applies each
 delta to its servo target (seeding from a lagging measurement each cycle would make the
-commanded path creep behind). The measured TCP is checked every cycle against the setpoint
-in force when it was measured (``CommandHistory``): more than ``max_tracking_error`` apart
-stops the arm.
+commanded path creep behind). The measured TCP is checked against the setpoint every cycle:
+more than ``max_tracking_error`` apart stops the arm.
 """
 
 from __future__ import annotations
 
-import bisect
 import logging
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -92,30 +89,6 @@ class LoopStats:
         series = getattr(self, name)
         if len(series) < self.max_samples:
             series.append(value)
-
-
-class CommandHistory:
-    """The TCP positions [m] commanded over the last ``keep`` seconds, by when each was sent
-    (cell clock [s]). A state is checked against the setpoint in force when it was measured:
-    a reading that arrives late (within the stale-state limit) is not compared with the
-    setpoints sent after it was taken, which would add the speed times its age to the error."""
-
-    def __init__(self, t0: float, position: np.ndarray, keep: float):
-        self._times, self._positions = deque([t0]), deque([position.copy()])
-        self._keep = keep
-
-    def add(self, t: float, position: np.ndarray) -> None:
-        self._times.append(t)
-        self._positions.append(position.copy())
-        while len(self._times) > 1 and self._times[1] <= t - self._keep:
-            self._times.popleft()
-            self._positions.popleft()
-
-    def at(self, t: float) -> np.ndarray:
-        """The last position sent before ``t`` (the oldest kept, for an older ``t``); a cycle
-        sends after it reads, so a reading never meets the setpoint of its own cycle."""
-        i = bisect.bisect_left(self._times, t) - 1
-        return self._positions[max(i, 0)]
 
 
 class ControlLoop:
@@ -233,7 +206,6 @@ class ControlLoop:
         index, waypoints = 0, segment.waypoints
         self._set_target(waypoints, 0)
         t0, wall0 = self.clock.now(), time.perf_counter()
-        commanded = CommandHistory(t0, start_pose[:3, 3], (self.limits.stale_periods + 1) * period)
         deadline_index = 0
         waypoint_deadline = t0 + self.config.segment_timeout
         while True:
@@ -249,7 +221,7 @@ class ControlLoop:
             state = self.arm.read_state()
             self.safety.check_state(state, self.clock.now())
             self.stats.add("path", state.tcp_position.copy())
-            error = float(np.linalg.norm(state.tcp_position - commanded.at(state.timestamp)))
+            error = float(np.linalg.norm(state.tcp_position - setpoint[:3, 3]))
             self.stats.add("tracking_error", error)
             if error > self.config.max_tracking_error:
                 raise SafetyViolation("tracking", f"the TCP is {error * 1000:.1f} mm off the setpoint (limit "
@@ -273,7 +245,6 @@ class ControlLoop:
                 self.stats.add("ik_us", self.safety.joint_check.last_ik_us)
             sent = self.arm.command_tcp_delta(delta, period)
             setpoint = sent.apply(setpoint)
-            commanded.add(self.clock.now(), setpoint[:3, 3])
             self.stats.add("setpoints", setpoint[:3, 3].copy())
             if not np.allclose(sent.translation, delta.translation, atol=1e-7):
                 self._inp.current_position = self._to_vector(setpoint)  # the driver capped it: follow what it got

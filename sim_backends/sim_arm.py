@@ -27,6 +27,11 @@ log = logging.getLogger(__name__)
 FAULT_ESTOP = 1
 FAULT_MESSAGES = {FAULT_ESTOP: "emergency stop (sim)"}
 POSITION_GAIN = 0.6  # pybullet motor Kp (dimensionless, per physics step)
+# pybullet's position motors have no gravity compensation, which a real arm's servo drives
+# do: held to the URDF's rated torques, the xArm6 elbow (32 N m) saturated moving down at
+# 0.2 m/s and ran 1.2 deg ahead of its target (9 mm at the TCP, half the control loop's
+# tracking limit). Twice the rating stands in for the drives' compensation and peak torque.
+SERVO_EFFORT_SCALE = 2.0
 REST_SPEED = 2e-3  # rad/s: below this on every joint the arm counts as at rest
 
 
@@ -210,7 +215,7 @@ class SimArm(Arm):
     def _hold(self, q: np.ndarray) -> None:
         with self.world.lock:
             client = self.world.require_open(f"arm {self.name}")
-            efforts = [p.getJointInfo(self.body, j, physicsClientId=client)[10] for j in self._joint_ids]
+            efforts = [SERVO_EFFORT_SCALE * p.getJointInfo(self.body, j, physicsClientId=client)[10] for j in self._joint_ids]
             p.setJointMotorControlArray(
                 self.body, self._joint_ids, p.POSITION_CONTROL, targetPositions=q.tolist(),
                 targetVelocities=[0.0] * 6, forces=efforts, positionGains=[POSITION_GAIN] * 6, velocityGains=[1.0] * 6, physicsClientId=client,
