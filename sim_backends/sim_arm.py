@@ -97,6 +97,7 @@ class SimArm(Arm):
         self.body = -1
         self._joint_ids: list[int] = []
         self._finger_ids: list[int] = []
+        self._efforts: list[float] = []  # each joint's servo torque limit [N m]
         self._tcp_link = -1
         self._q_target = self.home_q.copy()
         self._tcp_goal: Pose = self.kinematics.fk(self.home_q)
@@ -125,6 +126,7 @@ class SimArm(Arm):
         self._joint_ids = [names[j] for j in self.robot.joints]
         self._finger_ids = [names["left_finger_joint"], names["right_finger_joint"]]
         self._tcp_link = names["tcp_joint"]
+        self._efforts = [SERVO_EFFORT_SCALE * p.getJointInfo(self.body, j, physicsClientId=client)[10] for j in self._joint_ids]
         for j, q in zip(self._joint_ids, self.home_q):
             p.resetJointState(self.body, j, q, physicsClientId=client)
         for j in self._finger_ids:
@@ -215,10 +217,9 @@ class SimArm(Arm):
     def _hold(self, q: np.ndarray) -> None:
         with self.world.lock:
             client = self.world.require_open(f"arm {self.name}")
-            efforts = [SERVO_EFFORT_SCALE * p.getJointInfo(self.body, j, physicsClientId=client)[10] for j in self._joint_ids]
             p.setJointMotorControlArray(
                 self.body, self._joint_ids, p.POSITION_CONTROL, targetPositions=q.tolist(),
-                targetVelocities=[0.0] * 6, forces=efforts, positionGains=[POSITION_GAIN] * 6, velocityGains=[1.0] * 6, physicsClientId=client,
+                targetVelocities=[0.0] * 6, forces=self._efforts, positionGains=[POSITION_GAIN] * 6, velocityGains=[1.0] * 6, physicsClientId=client,
             )
 
     def _drive_fingers(self, position: float, force: float) -> None:

@@ -150,13 +150,19 @@ def test_drawer_slides_on_its_joint(sim_cell: Cell) -> None:
     assert world.drawer_opening() == pytest.approx(opened, abs=0.03), "friction stops the drawer"
 
 
-def test_realtime_physics_resumes_from_now_after_a_stall() -> None:
-    """A thread that holds the world for 0.6 s (a URDF load does, with the GIL): the physics
-    does not fast-forward through the missed time, so readings are fresh right after."""
+def _empty_realtime_cell() -> Cell:
+    """The xArm6 sim cell, connected, with no objects and the physics on wall-clock time."""
     config = resolve_config("sim", None, "xarm6")
     config.sections["sim"].update(realtime=True, objects=0, distractors=0, drawer=False)
     cell = build_cell(config)
     cell.connect()
+    return cell
+
+
+def test_realtime_physics_resumes_from_now_after_a_stall() -> None:
+    """A thread that holds the world for 0.6 s (a URDF load does, with the GIL): the physics
+    does not fast-forward through the missed time, so readings are fresh right after."""
+    cell = _empty_realtime_cell()
     try:
         world, arm = world_of(cell), next(iter(cell.arms.values()))
         before = world.time
@@ -174,10 +180,7 @@ def test_realtime_wait_survives_the_physics_thread_stepping_past_the_target() ->
     """advance_to in real time reads the sim time once per wait: read twice, the physics
     thread could step past the target in between and the wait slept a negative time
     (ValueError, a daemon job failed with it as an internal error)."""
-    config = resolve_config("sim", None, "xarm6")
-    config.sections["sim"].update(realtime=True, objects=0, distractors=0, drawer=False)
-    cell = build_cell(config)
-    cell.connect()
+    cell = _empty_realtime_cell()
     try:
         world = world_of(cell)
         target = world.time + 0.5
