@@ -8,7 +8,8 @@ Each is reduced to one binary ink mask per palette colour (hue families for (a),
 channel for (b), the strokes rasterised exactly for (c)); on a frame, thin pens broken by
 their blend with the background are bridged and unmixed back into whole strokes. Every
 mask is then parsed the same way: skeleton -> graph of stroke pieces -> circles, heads,
-shafts, digits.
+shafts, digits; on a frame, shafts broken too far apart to bridge are joined up again
+from the pieces left over.
 
 Pixels: x right, y down; a pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is (i+.5, j+.5).
 """
@@ -2793,6 +2794,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         parsed.append(parts)
     if rgb is not None:
         parsed += _circles_from_arcs(parsed, rgb, mask, config)
+        _join_broken_shafts(parsed, config)
     for parts in parsed:
         if parts.cues is not None:
             cues.update(_symbol_cues(parts, len(circles)))
@@ -2937,6 +2939,63 @@ def _could_be_arc(pts: np.ndarray) -> bool:
     around a centre is long for the distance between its ends."""
     arc = float(np.hypot(*np.diff(pts, axis=0).T).sum())
     return arc >= 1.2 * float(np.hypot(*(pts[0] - pts[-1])))
+
+
+# A shaft crossing a background that blends it out of its hue family (wood, grey, a
+# same-hue object) breaks into pieces too far apart, or drawn too wide, to bridge
+# (bridge_gaps); the piece at the head reads as the arrow, the rest as headless strokes.
+# A leftover stroke whose end lies behind an arrow's tail (within JOIN_MAX_GAP_PX, off the
+# shaft's backward direction by at most JOIN_MAX_GAP_DEG) and that runs on that way (within
+# JOIN_MAX_TURN_DEG) is the rest of the shaft: the arrow's tail moves to its far end.
+JOIN_MAX_GAP_PX = 50.0
+JOIN_MAX_GAP_DEG = 30.0
+JOIN_MAX_TURN_DEG = 35.0
+JOIN_MIN_PIECE_PX = 10.0  # shorter pieces give no direction to check
+
+
+def _join_broken_shafts(parsed: list[_Parts], config: KeypointConfig) -> None:
+    """Extend arrows over the leftover pieces of their broken shafts (see JOIN_MAX_GAP_PX),
+    piece by piece, nearest gap first; the pieces are taken from the leftovers."""
+    while True:
+        best = None
+        for parts in parsed:
+            for k, (arrow, path) in enumerate(parts.arrows):
+                for owner in parsed:
+                    for j, pts in enumerate(owner.leftovers):
+                        gap = _shaft_gap(path, pts, parts.half_width, owner is parts)
+                        if gap is not None and (best is None or gap[0] < best[0]):
+                            best = (gap[0], parts, k, owner, j, gap[1])
+        if best is None:
+            return
+        _, parts, k, owner, j, piece = best
+        arrow, path = parts.arrows[k]
+        path = np.concatenate([piece, path])
+        parts.arrows[k] = (Arrow(tuple(piece[0]), _resample_waypoints(path, config.waypoint_spacing_px), arrow.head,
+                                 arrow.arm, arrow.confidence), path)
+        del owner.leftovers[j]
+
+
+def _shaft_gap(path: np.ndarray, pts: np.ndarray, hw: float, own: bool) -> tuple[float, np.ndarray] | None:
+    """(gap px, the piece ordered far end first) when the stroke pts continues the arrow
+    whose shaft is path (tail first) behind its tail, else None. A piece of the arrow's own
+    component (own) that meets the tail is a way on that tracing the shaft refused (the
+    tail ended at a fork): it must lie clear of the tail, across a gap."""
+    if float(np.hypot(*np.diff(pts, axis=0).T).sum()) < JOIN_MIN_PIECE_PX:
+        return None
+    reach = max(3, int(4 * hw))  # skeleton points, about a pixel apart
+    back = _unit(path[0] - path[min(len(path) - 1, reach)])
+    for piece in (pts[::-1], pts):  # either end may be the near one: try each last
+        end, on = piece[-1], piece[max(0, len(piece) - 1 - reach)]
+        gap = end - path[0]
+        d = float(np.linalg.norm(gap))
+        if d > JOIN_MAX_GAP_PX or (own and d <= 2 * hw + 2):
+            continue
+        if d > 2 * hw + 2 and float(np.dot(_unit(gap), back)) < math.cos(math.radians(JOIN_MAX_GAP_DEG)):
+            continue
+        if float(np.dot(_unit(on - end), back)) < math.cos(math.radians(JOIN_MAX_TURN_DEG)):
+            continue
+        return d, piece
+    return None
 
 
 HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and this many half-widths is a headless shaft

@@ -4,7 +4,8 @@ benchmark's input forms, thin strokes broken by JPEG blending, and thick spots m
 V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging, tail dots
 run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases,
 strokes read as nothing (warned about); thin pens unmixed from their background, strokes over
-same-hue objects read as nothing or only darker than the ink."""
+same-hue objects read as nothing or only darker than the ink; shafts broken too far apart to
+bridge."""
 
 from __future__ import annotations
 
@@ -1245,3 +1246,47 @@ def test_tail_ring_broken_into_a_hook_is_the_tail_of_a_filled_head(bench_backgro
     _assert_matched_within(sk, ins, 10.0)
     (arrow,) = ins.steps[2].symbols
     assert np.hypot(*(np.array(arrow.head) - sk.truth.steps[2].symbols[0].head)) < 3.0
+
+
+def _broken_shaft_frame(tail_stroke: list[tuple[int, int]]) -> np.ndarray:
+    """A green arrow on grey, 4-px pen: head (450, 240) with an open V, shaft back to
+    (280, 240); then a 30-px gap (too wide to bridge, and no thin pen's blend) and tail_stroke."""
+    img = _grey()
+    green = (0, 230, 90)
+    cv2.line(img, (280, 240), (450, 240), green, 4, cv2.LINE_AA)
+    for barb in ((425, 225), (425, 255)):
+        cv2.line(img, (450, 240), barb, green, 4, cv2.LINE_AA)
+    cv2.polylines(img, [np.array(tail_stroke, np.int32)], False, green, 4, cv2.LINE_AA)
+    return img
+
+
+def test_a_shaft_broken_too_far_apart_to_bridge_runs_on_to_its_tail() -> None:
+    """A shaft that a background broke into pieces (too far apart and too wide a pen to
+    bridge) read as an arrow from the head's piece, the rest warned about as headless: the
+    tail was off by the rest's length. A leftover stroke across a gap behind the tail that
+    runs on the shaft's way is the rest of it."""
+    ins = kp.extract(_broken_shaft_frame([(80, 240), (250, 240)]))
+    (arrow,) = [s for st in ins.steps for s in st.symbols]
+    assert np.hypot(*np.subtract(arrow.tail, (80, 240))) < 4.0
+    assert np.hypot(*np.subtract(arrow.head, (450, 240))) < 4.0
+    assert arrow.waypoints[0][0] < 100 and all(abs(y - 240) < 2 for _, y in arrow.waypoints)
+    assert not [w for w in ins.warnings if w.code == "arrow_without_head"]
+
+
+@pytest.mark.parametrize("tail_stroke", [[(250, 260), (250, 420)],  # behind the tail, but running off sideways
+                                         [(20, 240), (215, 240)]],  # the shaft's way, but 65 px off
+                         ids=["sideways", "too-far"])
+def test_a_stroke_that_does_not_continue_the_shaft_is_left_alone(tail_stroke) -> None:
+    ins = kp.extract(_broken_shaft_frame(tail_stroke))
+    (arrow,) = [s for st in ins.steps for s in st.symbols]
+    assert np.hypot(*np.subtract(arrow.tail, (280, 240))) < 4.0
+    assert [w.code for w in ins.warnings] == ["arrow_without_head"]
+
+
+@pytest.mark.parametrize("seed, case", [(26, 52), (29, 20), (56, 14), (57, 58), (58, 19)])
+def test_benchmark_shafts_broken_by_their_background_keep_their_tail(bench_backgrounds, seed: int, case: int) -> None:
+    """Loose benchmark cases whose thin shafts broke into pieces over wood, grey or a
+    same-hue object: the tail was a piece's end, 60-230 px short of the drawn one."""
+    sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
