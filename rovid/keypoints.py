@@ -2424,6 +2424,9 @@ BRIDGE_MIN_SKELETON_PX = 3  # fragments down to this length (px; enough for a di
 BRIDGE_DIRECTION_REACH_PX = 7.0  # an end's direction is from its skeleton this far back
 BRIDGE_DOT_MIN_DT_PX = 3.0  # a skeleton end this far (px) inside the ink is in a blob over twice a thin pen's width
 BRIDGE_MAX_PIECES = 3  # a gap is crossed by at most this many fragments
+BRIDGE_BLOB_COS = math.cos(math.radians(30.0))  # a stroke end points at a small solid piece it joins within this angle
+BRIDGE_BLOB_MIN_SOLIDITY = 0.8  # ... which fills this much of its convex hull
+BRIDGE_BLOB_MAX_HEADS = 1.5  # ... and is at most this many of a thin pen's head lengths long or high
 
 
 @dataclass
@@ -2499,6 +2502,48 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
             group = {k: ga if v == gb else v for k, v in group.items()}
             anchored[ga] = True
             joined = True
+    free = [e for k, e in enumerate(ends) if k not in used and anchored[group[e.comp]]]
+    return _bridge_to_blobs(out, mask, all_contours, hierarchy[0], free)
+
+
+def _bridge_to_blobs(out: np.ndarray, mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: np.ndarray,
+                     ends: list[_StrokeEnd]) -> np.ndarray:
+    """out (or a copy, when out is mask) with each free end of an anchored thin stroke joined
+    by a one-pixel line to a small solid piece of mask (see _solid_pieces) that it points at
+    across a gap: a filled head or a tail dot that the blend cut off its shaft. Pointed at:
+    the piece within BRIDGE_MAX_GAP_PX of the end, its centre within BRIDGE_BLOB_COS of the
+    end's direction."""
+    for e in ends:
+        for pts in _solid_pieces(mask, contours, hierarchy, e.xy):
+            d = np.hypot(*(pts - e.xy).T)
+            if float(d.min()) <= BRIDGE_MAX_GAP_PX and float(np.dot(e.direction, _unit(pts.mean(axis=0) - e.xy))) >= BRIDGE_BLOB_COS:
+                out = out.copy() if out is mask else out
+                p, q = np.round(e.xy - 0.5).astype(int), np.round(pts[int(np.argmin(d))] - 0.5).astype(int)
+                cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)
+                break
+    return out
+
+
+def _solid_pieces(mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: np.ndarray, near: np.ndarray) -> list[np.ndarray]:
+    """The outer contours (pixel centres, x, y) of mask's pieces whose box lies within
+    BRIDGE_MAX_GAP_PX of the point near that could be a thin pen's filled head or tail dot:
+    no longer or higher than BRIDGE_BLOB_MAX_HEADS of its head lengths, at least
+    BRIDGE_DOT_MIN_DT_PX thick (an arm's digit, written with the thin pen right behind a
+    tail, is not) and filling BRIDGE_BLOB_MIN_SOLIDITY of their convex hull (a same-hue
+    object's corner, less often)."""
+    longest = BRIDGE_BLOB_MAX_HEADS * _head_length(BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX)
+    out = []
+    for k, c in enumerate(contours):
+        x, y, w, h = cv2.boundingRect(c)
+        if (hierarchy[k][3] >= 0 or max(w, h) > longest or near[0] < x - BRIDGE_MAX_GAP_PX or near[0] > x + w + BRIDGE_MAX_GAP_PX
+                or near[1] < y - BRIDGE_MAX_GAP_PX or near[1] > y + h + BRIDGE_MAX_GAP_PX):
+            continue
+        crop = np.zeros((h + 2, w + 2), np.uint8)
+        cv2.drawContours(crop, [c], 0, 1, -1, offset=(1 - x, 1 - y))
+        crop[1:-1, 1:-1] &= mask[y:y + h, x:x + w]
+        if (cv2.countNonZero(crop) >= BRIDGE_BLOB_MIN_SOLIDITY * max(cv2.contourArea(cv2.convexHull(c)), 1.0)
+                and float(cv2.distanceTransform(crop, cv2.DIST_L2, 3).max()) >= BRIDGE_DOT_MIN_DT_PX):
+            out.append(c.reshape(-1, 2) + 0.5)
     return out
 
 

@@ -1290,3 +1290,69 @@ def test_benchmark_shafts_broken_by_their_background_keep_their_tail(bench_backg
     sk = make_case(case, Style.LOOSE, bench_backgrounds, seed)
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
+
+
+def _thin_shaft_before(piece) -> np.ndarray:
+    """A 2-px green shaft on grey from (100, 240) to (300, 240), its end 16 px short of
+    piece(img), which draws in the same green."""
+    img = _grey()
+    cv2.line(img, (100, 240), (300, 240), (0, 230, 90), 2, cv2.LINE_AA)
+    piece(img)
+    return img
+
+
+def _triangle(img: np.ndarray, tip=(332, 240), base_x=316) -> None:
+    cv2.fillPoly(img, [np.array([tip, (base_x, 232), (base_x, 248)], np.int32)], (0, 230, 90), cv2.LINE_AA)
+
+
+def test_a_filled_head_cut_off_a_thin_shaft_is_bridged() -> None:
+    """A 2-px pen's shaft that its blend broke just short of its small filled head: the head
+    is a piece too thick to be a stroke's end for bridging, the shaft was warned about as
+    headless and the arrow lost. A free thin end pointing at a small solid piece within a
+    bridge's reach is joined to it."""
+    ins = kp.extract(_thin_shaft_before(_triangle))
+    (arrow,) = [s for st in ins.steps for s in st.symbols]
+    assert np.hypot(*np.subtract(arrow.head, (332, 240))) < 4.0
+    assert np.hypot(*np.subtract(arrow.tail, (100, 240))) < 4.0
+
+
+def _side_triangle(img: np.ndarray) -> None:
+    cv2.fillPoly(img, [np.array([(330, 262), (316, 254), (316, 270)], np.int32)], (0, 230, 90), cv2.LINE_AA)
+
+
+@pytest.mark.parametrize("piece", [
+    _side_triangle,  # 46 degrees off the shaft's way (joined, it reads as a head there)
+    lambda img: cv2.polylines(img, [np.array([(316, 233), (322, 229), (329, 232), (318, 251), (331, 251)], np.int32)],
+                              False, (0, 230, 90), 3),  # an arm's "2", written with the thin pen
+], ids=["aside", "digit"])
+def test_a_thin_shaft_is_not_bridged_to_what_is_no_head_of_it(piece) -> None:
+    with pytest.raises(ArrowWithoutHeadError):
+        kp.extract(_thin_shaft_before(piece))
+
+
+def test_a_thin_pens_head_is_not_bridged_to_a_same_hue_objects_face(bench_backgrounds) -> None:
+    """Geometric seed 91 case 19 (320x180): a skeleton spur into a filled head's corner is a
+    free thin end, pointing at a green block's top face cut off by its shading. Joined, the
+    curved shaft and the block read as a circle; a piece longer than a thin pen's head
+    (BRIDGE_BLOB_MAX_HEADS) is left alone."""
+    sk = make_case(19, Style.GEOMETRIC, bench_backgrounds, 91)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+def test_benchmark_filled_head_cut_off_its_thin_shaft(bench_backgrounds) -> None:
+    """Geometric seed 19 case 47: a 2-px green arrow over wood whose filled head the blend
+    cut off the shaft; the arrow was lost (a headless-stroke warning)."""
+    sk = make_case(47, Style.GEOMETRIC, bench_backgrounds, 19)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+
+
+def test_a_thin_shafts_tail_is_not_bridged_to_its_arm_digit(bench_backgrounds) -> None:
+    """Geometric seed 80 case 28: a blue arm digit "2" right behind a thin
+    arrow's tail, blended into a piece thick enough to be a dot. Joined, the tail read as a
+    fork (an overlap warning) and the arm was lost; a digit fills too little of its convex
+    hull (BRIDGE_BLOB_MIN_SOLIDITY) to be a head or a dot."""
+    sk = make_case(28, Style.GEOMETRIC, bench_backgrounds, 80)
+    ins = kp.extract(sk.image)
+    _assert_matched_within(sk, ins, 10.0)
+    assert [s.arm for st in ins.steps for s in st.symbols] == [1, 2]
