@@ -2513,8 +2513,9 @@ def _bridge_to_blobs(out: np.ndarray, mask: np.ndarray, contours: Sequence[np.nd
     across a gap: a filled head or a tail dot that the blend cut off its shaft. Pointed at:
     the piece within BRIDGE_MAX_GAP_PX of the end, its centre within BRIDGE_BLOB_COS of the
     end's direction."""
+    pieces = _solid_pieces(mask, contours, hierarchy, [e.xy for e in ends])
     for e in ends:
-        for pts in _solid_pieces(mask, contours, hierarchy, e.xy):
+        for pts in pieces:
             d = np.hypot(*(pts - e.xy).T)
             if float(d.min()) <= BRIDGE_MAX_GAP_PX and float(np.dot(e.direction, _unit(pts.mean(axis=0) - e.xy))) >= BRIDGE_BLOB_COS:
                 out = out.copy() if out is mask else out
@@ -2524,27 +2525,39 @@ def _bridge_to_blobs(out: np.ndarray, mask: np.ndarray, contours: Sequence[np.nd
     return out
 
 
-def _solid_pieces(mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: np.ndarray, near: np.ndarray) -> list[np.ndarray]:
+def _solid_pieces(mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: np.ndarray,
+                  near: list[np.ndarray]) -> list[np.ndarray]:
     """The outer contours (pixel centres, x, y) of mask's pieces whose box lies within
-    BRIDGE_MAX_GAP_PX of the point near that could be a thin pen's filled head or tail dot:
+    BRIDGE_MAX_GAP_PX of a point of near that could be a thin pen's filled head or tail dot:
     no longer or higher than BRIDGE_BLOB_MAX_HEADS of its head lengths, at least
     BRIDGE_DOT_MIN_DT_PX thick (an arm's digit, written with the thin pen right behind a
     tail, is not) and filling BRIDGE_BLOB_MIN_SOLIDITY of their convex hull (a same-hue
     object's corner, less often)."""
+    if not near:
+        return []
+    points = np.array(near)
     longest = BRIDGE_BLOB_MAX_HEADS * _head_length(BRIDGE_ANCHOR_MAX_HALF_WIDTH_PX)
     out = []
     for k, c in enumerate(contours):
-        x, y, w, h = cv2.boundingRect(c)
-        if (hierarchy[k][3] >= 0 or max(w, h) > longest or near[0] < x - BRIDGE_MAX_GAP_PX or near[0] > x + w + BRIDGE_MAX_GAP_PX
-                or near[1] < y - BRIDGE_MAX_GAP_PX or near[1] > y + h + BRIDGE_MAX_GAP_PX):
+        box = np.array(cv2.boundingRect(c))
+        if hierarchy[k][3] >= 0 or box[2:].max() > longest or not np.any(
+                np.all((points >= box[:2] - BRIDGE_MAX_GAP_PX) & (points <= box[:2] + box[2:] + BRIDGE_MAX_GAP_PX), axis=1)):
             continue
-        crop = np.zeros((h + 2, w + 2), np.uint8)
-        cv2.drawContours(crop, [c], 0, 1, -1, offset=(1 - x, 1 - y))
-        crop[1:-1, 1:-1] &= mask[y:y + h, x:x + w]
+        crop = _contour_crop(mask, c, box, 1)
         if (cv2.countNonZero(crop) >= BRIDGE_BLOB_MIN_SOLIDITY * max(cv2.contourArea(cv2.convexHull(c)), 1.0)
                 and float(cv2.distanceTransform(crop, cv2.DIST_L2, 3).max()) >= BRIDGE_DOT_MIN_DT_PX):
             out.append(c.reshape(-1, 2) + 0.5)
     return out
+
+
+def _contour_crop(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, border: int) -> np.ndarray:
+    """The ink of mask inside an outer contour (its holes stay holes), as a 0/1 crop of
+    its box (x, y, w, h) with a zero border of the given width."""
+    x, y, w, h = (int(v) for v in box)
+    crop = np.zeros((h + 2 * border, w + 2 * border), np.uint8)
+    cv2.drawContours(crop, [contour], 0, 1, -1, offset=(border - x, border - y))
+    crop[border:-border, border:-border] &= mask[y:y + h, x:x + w]
+    return crop
 
 
 def _close_along(mask: np.ndarray, p: np.ndarray, q: np.ndarray) -> None:
@@ -2640,10 +2653,7 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
     entry (half-width, px)."""
     crops: list[tuple[int, np.ndarray, np.ndarray]] = []
     for k, max_hw in zip(pieces, pens):
-        x, y, w, h = (int(v) for v in boxes[k])
-        comp = np.zeros((h + 4, w + 4), np.uint8)
-        cv2.drawContours(comp, [contours[k]], 0, 1, -1, offset=(2 - x, 2 - y))
-        comp[2:-2, 2:-2] &= mask[y:y + h, x:x + w]
+        comp = _contour_crop(mask, contours[k], boxes[k], 2)
         dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
         if float(dt.max()) <= 2 * max_hw + 1 or stroke_half_width(comp, dt) <= max_hw:
             crops.append((k, comp, dt))
