@@ -2230,7 +2230,9 @@ def _trace_arrow(g: Graph, comp: np.ndarray, head: _Head, loops: list[_Loop], us
     pts = np.concatenate(chain)[::-1]  # tail -> head
     tail, conf_tail = _tail_point(g, comp, cur, pts, loop)
     path = np.concatenate([[tail], pts, [head.tip]])
-    if _through_thick_ink(comp, pts, g.half_width):
+    # a corner head is a V with one barb merged onto the shaft: that stretch of shaft is two
+    # pens wide, and for a short arrow it is most of the shaft
+    if _through_thick_ink(comp, pts, g.half_width * (CORNER_SHAFT_WIDTHS if head.corner else 1.0)):
         parts.leftovers.append(pts + offset)
         return  # the "shaft" is the medial axis of a filled shape (an object of the ink's hue)
     arrow = Arrow(tuple(tail + offset), _resample_waypoints(path + offset, config.waypoint_spacing_px),
@@ -2287,6 +2289,7 @@ def _clearly_rounder(a: _Head, b: _Head) -> _Head | None:
 
 
 SHAFT_MAX_THICK_FRACTION = 0.5  # a shaft runs through ink much wider than its pen along at most this much of its length
+CORNER_SHAFT_WIDTHS = 2.0  # the pens a corner head's shaft may be wide (a barb drawn back along it)
 
 
 def _through_thick_ink(comp: np.ndarray, pts: np.ndarray, hw: float) -> bool:

@@ -5,7 +5,7 @@ V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging,
 run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases,
 strokes read as nothing (warned about); thin pens unmixed from their background, strokes over
 same-hue objects read as nothing or only darker than the ink; shafts broken too far apart to
-bridge."""
+bridge; short wide V's with a barb drawn back along the shaft."""
 
 from __future__ import annotations
 
@@ -1356,3 +1356,13 @@ def test_a_thin_shafts_tail_is_not_bridged_to_its_arm_digit(bench_backgrounds) -
     ins = kp.extract(sk.image)
     _assert_matched_within(sk, ins, 10.0)
     assert [s.arm for st in ins.steps for s in st.symbols] == [1, 2]
+
+
+@pytest.mark.parametrize("seed, idx", [(18, 35), (65, 47), (53, 32)])
+def test_benchmark_short_wide_v_with_a_barb_along_its_shaft(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases with an 8-10 px pen, a short shaft from a tail ring and one barb of the V
+    drawn back along it: the merged barb makes a corner head, and the shaft it leaves is two
+    pens wide for most of its length, so it was taken for a same-hue object's medial axis
+    and the arrow lost (CORNER_SHAFT_WIDTHS)."""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
