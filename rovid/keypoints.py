@@ -1117,21 +1117,43 @@ def _blob_and_ring(g: Graph, e: Edge, looped: set[int]) -> bool:
 
 def _merge_parallel_edges(g: Graph, limit: float) -> None:
     """Two short edges between the same two nodes enclose a small hole: a wide pen's barb
-    drawn back along the shaft, or a notch in a thick stroke. Keep the shorter edge."""
+    drawn back along the shaft, or a notch in a thick stroke. Keep the shorter edge. Edges
+    up to a barb's length (BARB_MAX_HEADS head lengths) are merged too when they leave both
+    nodes side by side (see _side_by_side), never as a ring's halves do: a long barb
+    folded onto a short shaft."""
+    longest = BARB_MAX_HEADS * limit
     best: dict[tuple[int, int], int] = {}
     drop = set()
     for i, e in enumerate(g.edges):
-        if e.a == e.b or e.length > limit:
+        if e.a == e.b or e.length > longest:
             continue
         key = (min(e.a, e.b), max(e.a, e.b))
-        if key in best:
-            j = best[key]
+        j = best.get(key)
+        if j is None:
+            best[key] = i
+        elif max(e.length, g.edges[j].length) <= limit or _side_by_side(e, g.edges[j], g.half_width):
             drop.add(i if e.length >= g.edges[j].length else j)
             best[key] = j if e.length >= g.edges[j].length else i
-        else:
-            best[key] = i
     if drop:
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
+
+
+SIDE_BY_SIDE_MAX_DEG = 60.0  # two edges leaving a node this close in direction run side by side
+SIDE_BY_SIDE_MIN_RATIO = 0.5  # ... when the shorter is at least this share of the longer (a barb and the shaft it follows)
+
+
+def _side_by_side(e: Edge, f: Edge, hw: float) -> bool:
+    """Whether two edges between the same two nodes leave each node within
+    SIDE_BY_SIDE_MAX_DEG of each other (measured a few half-widths out) and are of
+    similar length: a barb along the stretch of shaft it was drawn back on. A ring's two
+    halves part widely at its nodes, or one is far longer (a ring that an object touches);
+    a notch in a block's outline is far shorter than the outline around it."""
+    if min(e.length, f.length) < SIDE_BY_SIDE_MIN_RATIO * max(e.length, f.length):
+        return False
+    skip, span = 1.5 * hw, max(5.0, 3.0 * hw)
+    cos_max = math.cos(math.radians(SIDE_BY_SIDE_MAX_DEG))
+    return all(float(np.dot(_direction_at(e.from_node(n), skip, span), _direction_at(f.from_node(n), skip, span))) >= cos_max
+               for n in (e.a, e.b))
 
 
 def _merge_pass_through(g: Graph) -> None:

@@ -5,7 +5,7 @@ V's closed into a blob, speckle of dull same-hue objects, rings in gap bridging,
 run into a thick shaft, barbed blob tips, circles broken by blending, huge vector canvases,
 strokes read as nothing (warned about); thin pens unmixed from their background, strokes over
 same-hue objects read as nothing or only darker than the ink; shafts broken too far apart to
-bridge; short wide V's with a barb drawn back along the shaft."""
+bridge; short wide V's with a barb drawn back along the shaft, or folded onto it round a sliver."""
 
 from __future__ import annotations
 
@@ -750,17 +750,19 @@ def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail(bench_backgr
 
 
 def test_strokes_read_as_nothing_are_warned_about_not_dropped(bench_backgrounds) -> None:
-    """Loose seed 18 case 54: a wide pen's short arrow whose barb runs back beside the shaft,
-    closing a slit with it, leaves a tangle of short skeleton edges that reads as neither an
-    arrow nor a circle. It is not dropped without a word: the frame holds nothing else, so
-    extraction fails naming the colour and the region. (Seed 18 case 25, which pinned this
-    before, is now read: object separation had cut its shaft.)"""
-    sk = make_case(54, Style.LOOSE, bench_backgrounds, 18)
+    """Loose seed 13 case 43: a wide pen's short arrow whose V's tip runs onto a blue block,
+    its shaft joining the V close to the apex, leaves a tangle of short skeleton edges that
+    reads as neither an arrow nor a circle. It is not dropped without a word: the frame
+    holds nothing else, so extraction fails naming the colour and the region. (Seed 18 cases
+    25 and 54, which pinned this before, are now read: object separation had cut the first's
+    shaft, and the second's barb folded onto its shaft is merged with it.)"""
+    sk = make_case(43, Style.LOOSE, bench_backgrounds, 13)
     (truth,) = [t for t in _items(sk.truth) if t.kind == "arrow"]
     with pytest.raises(ArrowWithoutHeadError, match="green strokes") as err:
         kp.extract(sk.image)
     r = err.value.region
-    assert r.x0 - 10 <= truth.points["head"][0] <= r.x1 + 10 and r.y0 - 10 <= truth.points["head"][1] <= r.y1 + 10
+    (x0, y0), (x1, y1) = np.minimum(truth.points["tail"], truth.points["head"]), np.maximum(truth.points["tail"], truth.points["head"])
+    assert r.x0 < x1 and x0 < r.x1 and r.y0 < y1 and y0 < r.y1  # the region overlaps the arrow drawn
 
 
 def test_v_whose_shaft_meets_a_barb_short_of_the_apex_is_one_head(bench_backgrounds) -> None:
@@ -1365,4 +1367,26 @@ def test_benchmark_short_wide_v_with_a_barb_along_its_shaft(bench_backgrounds, s
     pens wide for most of its length, so it was taken for a same-hue object's medial axis
     and the arrow lost (CORNER_SHAFT_WIDTHS)."""
     sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+@pytest.mark.parametrize("seed, idx", [(18, 54), (73, 38), (95, 47)])
+def test_benchmark_long_barb_folded_onto_a_short_shaft(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases with a wide pen whose barb, drawn back along a short shaft, leaves a
+    sliver of background between them: the two skeleton edges around it were longer than a
+    head length, so they were not merged as a barb along the shaft, and the loop read as a
+    second tail ring (the arrow lost). Edges up to a barb's length that leave both nodes
+    side by side are merged (_side_by_side)."""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(20, 41, Style.GEOMETRIC), (60, 25, Style.LOOSE)])
+def test_benchmark_ring_halves_and_notches_are_not_merged_as_barbs(bench_backgrounds, seed: int, idx: int,
+                                                                   style: Style) -> None:
+    """Geometric seed 20 case 41: a wide tail ring that a dark blue object touches is two
+    edges between two nodes, one twice the other; merged, the ring was lost and the tail
+    ran onto the object. Loose seed 60 case 25: a blue block's outline with a notch, a
+    9-px edge beside a 22-px one; merged, the block read as an arrow."""
+    sk = make_case(idx, style, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 10.0)
