@@ -15,9 +15,10 @@ of scale-free features, and the best-scoring corner is the tip:
 
 Where the runner-up corner scores within TIP_MIN_MARGIN of the best (a nearly equilateral
 head whose shaft joins it at a base corner: the other two corners are about equally far and
-fit a shaft curving on about as well), the two are a coin toss on held-out sketches, and the
-tip is put between them (tip_point): half a side from either, not a side off for one time
-in two.
+fit a shaft curving on about as well), the best is wrong too often to bet on: on the
+training corners of seeds 100000-100059 (4,057 triangles) it was the tip 20 times in 38
+below the margin, 4,013 times in 4,019 above it. There the tip is put between the two
+(tip_point): half a side from either, never a side off.
 
 The keypoint module asks for a tip only where the head fills its enclosing triangle
 (keypoints.FILLED_HEAD_MIN_FILL); a small V closed up by a wide pen fills less, and its shaft
@@ -76,7 +77,7 @@ def corner_features(verts: np.ndarray, shaft: np.ndarray) -> np.ndarray:
     return out
 
 
-TIP_MIN_MARGIN = 0.3  # a score margin below which the best corner was the tip 8 times in 17 (held-out synthetic heads)
+TIP_MIN_MARGIN = 0.5  # a score margin below which the best corner is no safe bet (see the module docstring)
 
 
 def corner_scores(verts: np.ndarray, shaft: np.ndarray, coefficients: np.ndarray = TIP_COEFFICIENTS) -> np.ndarray:

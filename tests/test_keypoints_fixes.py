@@ -645,7 +645,7 @@ def test_filled_head_tip_follows_a_shaft_bent_into_it() -> None:
 
 # Geometric benchmark cases (default backgrounds) whose short shaft bends sharply into a nearly
 # equilateral filled head: the tip was put on a barb, a side (55-60 px) off. The scorer now
-# ranks the true tip first, but by less than head_tips.TIP_MIN_MARGIN (0.12-0.27), so the tip
+# ranks the true tip first, but by less than head_tips.TIP_MIN_MARGIN (by 0.12-0.27), so the tip
 # is read between the two best corners, half a side off.
 BENT_INTO_HEAD_CASES = [(0, "geometric", 49), (2, "geometric", 25), (9, "geometric", 19)]
 
@@ -667,6 +667,17 @@ def test_filled_head_tip_between_two_corners_that_score_alike() -> None:
     assert np.allclose(head_tips.tip_point(verts, np.vstack([join, straight])), [30.0, 0.0])
     into_base = np.stack([np.full(30, 30.0), np.linspace(3.0, -60.0, 30)], axis=1)  # joins the side y = 0
     assert np.allclose(head_tips.tip_point(verts, into_base), verts[2])
+
+
+@pytest.mark.parametrize("seed, idx", [(7, 47), (10, 18), (49, 27), (68, 25)])
+def test_filled_head_tip_is_not_bet_on_a_narrow_margin(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric cases whose shaft joins a nearly equilateral filled head at a base corner:
+    the scorer ranked a wrong corner first by 0.36-0.46, just over the old margin (0.3), and
+    the head was read a side (50-60 px) off. Under TIP_MIN_MARGIN the tip is put between the
+    two best corners, half a side off."""
+    sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        assert np.hypot(*(p.points["head"] - t.points["head"])) < 35.0
 
 
 # Geometric benchmark cases (default backgrounds, held-out seeds): a wide pen's short arrow
