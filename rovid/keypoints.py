@@ -2520,9 +2520,7 @@ def bridge_gaps(mask: np.ndarray, others: np.ndarray | None, min_size: float, fo
             if not (anchored[ga] or anchored[gb] or _pair_joins(a, b, paired, boxes, min_size, d)):
                 continue
             out = out.copy() if out is mask else out
-            p, q = np.round(a.xy - 0.5).astype(int), np.round(b.xy - 0.5).astype(int)
-            cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)  # thin: no thick spot to read as a head
-            _close_along(out, p, q)
+            _close_along(out, *_draw_bridge(out, a.xy, b.xy))
             used |= {i, j}
             group = {k: ga if v == gb else v for k, v in group.items()}
             anchored[ga] = True
@@ -2544,8 +2542,7 @@ def _bridge_to_blobs(out: np.ndarray, mask: np.ndarray, contours: Sequence[np.nd
             d = np.hypot(*(pts - e.xy).T)
             if float(d.min()) <= BRIDGE_MAX_GAP_PX and float(np.dot(e.direction, _unit(pts.mean(axis=0) - e.xy))) >= BRIDGE_BLOB_COS:
                 out = out.copy() if out is mask else out
-                p, q = np.round(e.xy - 0.5).astype(int), np.round(pts[int(np.argmin(d))] - 0.5).astype(int)
-                cv2.line(out, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)
+                _draw_bridge(out, e.xy, pts[int(np.argmin(d))])
                 break
     return out
 
@@ -2583,6 +2580,14 @@ def _contour_crop(mask: np.ndarray, contour: np.ndarray, box: np.ndarray, border
     cv2.drawContours(crop, [contour], 0, 1, -1, offset=(border - x, border - y))
     crop[border:-border, border:-border] &= mask[y:y + h, x:x + w]
     return crop
+
+
+def _draw_bridge(mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Draw a one-pixel line into mask (in place) from point a to point b (x, y, image px),
+    thin so that it leaves no thick spot to read as a head; return the two pixels it joins."""
+    p, q = np.round(a - 0.5).astype(int), np.round(b - 0.5).astype(int)
+    cv2.line(mask, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1)
+    return p, q
 
 
 def _close_along(mask: np.ndarray, p: np.ndarray, q: np.ndarray) -> None:
