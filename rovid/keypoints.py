@@ -2279,7 +2279,9 @@ def _tail_end(head: _Head, other: _Head) -> _Head | None:
     that is its tail, or None when they cannot be told apart. A small filled "head" as round
     as a dot against one that is not is a dot; a corner against a filled head (no dot) is a tail
     ring broken open into a hook; a thick end smaller than any filled head, and
-    far smaller than a clear one at the other end, is a hand's slow start."""
+    far smaller than a clear one at the other end, is a hand's slow start; and, failing a
+    far stronger end, a thick end against an open V is the tail (a dot, or a hand's slow
+    start) however round it is."""
     round_ends = [h for h in (head, other) if h.roundness > DOT_ROUNDNESS]
     if len(round_ends) == 1:
         return round_ends[0]  # a dot read as a small filled head, against a head that is not round
@@ -2295,6 +2297,9 @@ def _tail_end(head: _Head, other: _Head) -> _Head | None:
     rounder = _clearly_rounder(head, other)
     if rounder is not None and head.roundness > 0 and other.roundness > 0:
         return rounder  # two thick ends of similar strength: the clearly rounder is a tail dot
+    thick = [h for h in (head, other) if h.roundness > 0]
+    if len(thick) == 1 and not (head.corner or other.corner):
+        return thick[0]  # an open V against a thick end of similar strength: a V is never a tail
     if head.score >= other.score + HEAD_SCORE_MARGIN:
         return other  # the weaker end is the tail
     return rounder

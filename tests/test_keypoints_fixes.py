@@ -967,16 +967,20 @@ def test_rounder_end_is_the_tail_unless_the_other_is_far_weaker(bench_background
     _assert_matched_within(sk, kp.extract(sk.image), 8.0)
 
 
-def test_tail_end_weighs_roundness_only_between_two_thick_ends() -> None:
+def test_tail_end_weighs_roundness_between_two_thick_ends_and_never_tails_an_open_v() -> None:
     """Two thick ends 0.1 apart in score: the clearly rounder is the tail dot, even when it
-    scored better. A fat filled head (roundness 0.58) against an open V (roundness 0): the
-    weaker V is the tail end, as before; the head's roundness says nothing there."""
+    scored better. A thick end (any roundness) against an open V (roundness 0) scoring up to
+    0.2 worse is the tail: a V is never a tail. (Geometric seed 0 case 18, a fat filled head
+    against a V-like tail end, once argued the other way; that end now reads as a thick end
+    of roundness 0.67, and the case passes either way.) A far better end is kept as the head."""
     tip = np.zeros(2)
     dot, closed_v = kp._Head(0, 0, tip, 0.69, 0.58), kp._Head(1, 1, tip, 0.59, 0.36)
     assert kp._tail_end(dot, closed_v) is dot
-    fat_head, open_v = kp._Head(0, 0, tip, 0.67, 0.58), kp._Head(1, 1, tip, 0.5, 0.0)
-    assert kp._tail_end(fat_head, open_v) is open_v
+    fat_end, open_v = kp._Head(0, 0, tip, 0.67, 0.58), kp._Head(1, 1, tip, 0.5, 0.0)
+    assert kp._tail_end(fat_end, open_v) is fat_end
+    assert kp._tail_end(open_v, kp._Head(0, 0, tip, 0.45, 0.15)).roundness == 0.15
     assert kp._tail_end(kp._Head(0, 0, tip, 0.9, 0.58), closed_v) is closed_v  # far better: kept as the head
+    assert kp._tail_end(kp._Head(0, 0, tip, 0.85, 0.4), open_v) is open_v
 
 
 def test_check_mark_head_on_a_stroke_from_a_weak_tail_dot(bench_backgrounds) -> None:
@@ -1379,6 +1383,19 @@ def test_benchmark_short_wide_v_with_a_barb_along_its_shaft(bench_backgrounds, s
     and the arrow lost (CORNER_SHAFT_WIDTHS)."""
     sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+@pytest.mark.parametrize("seed, idx", [(24, 1), (57, 29), (82, 45), (85, 58), (101, 51)])
+def test_benchmark_open_v_against_a_thick_end_is_the_head(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases whose shaft has an open V at one end and a thick end at the other (a tail
+    dot of roundness 0.15-0.65, under the dot limit, or a hand's slow start) that scored
+    0.1-0.15 above the V: the weaker V was taken for the tail and the arrow reversed. A V
+    is never a tail: against one, the thick end is (_tail_end), unless it is far stronger.
+    (Only heads are held to 10 px: in 57/29 and 101/51 a tail is put 15-20 px off.)"""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    for t, p in _all_matched(sk, kp.extract(sk.image)):
+        if t.kind == "arrow":
+            assert np.hypot(*(p.points["head"] - t.points["head"])) < 10.0
 
 
 @pytest.mark.parametrize("seed, idx", [(18, 54), (73, 38), (95, 47)])
