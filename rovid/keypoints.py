@@ -1424,9 +1424,39 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     for head in sorted(heads, key=lambda h: -h.score):
         if head.node not in demoted:
             _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts, demoted, traced)
+    if not heads:
+        parts.arrows += [a for a in (_ringed_head_arrow(g, comp, lp, offset, config) for lp in loops) if a is not None]
     for i, e in enumerate(g.edges):
         if i not in used and e.length > 0:
             parts.leftovers.append(e.pts + offset)
+
+
+RINGED_HEAD_MIN_SCORE = 0.6  # a filled head touching its tail ring must score this well as a head
+
+
+def _ringed_head_arrow(g: Graph, comp: np.ndarray, lp: _Loop, offset: np.ndarray,
+                       config: KeypointConfig) -> tuple[Arrow, np.ndarray] | None:
+    """A short arrow drawn with a wide pen whose filled head touches its tail ring, the
+    shaft between them thickened into the head's blob: the ring is one edge closing on a
+    blob node that nothing else leaves. The blob is read as a filled head (scoring at least
+    RINGED_HEAD_MIN_SCORE) whose shaft runs straight back to the ring's centre, the tail;
+    (the arrow, its path: image px), or None."""
+    if not lp.ring or len(lp.edges) != 1:
+        return None
+    (i,) = lp.edges
+    n = g.edges[i].a
+    if g.edges[i].b != n or g.nodes[n].kind != "blob" or g.incident(n) != [i]:
+        return None
+    centre, node = lp.fit.center, g.nodes[n].xy
+    length = float(np.linalg.norm(centre - node))
+    shaft = node + np.linspace(0.0, 1.0, int(length) + 2)[:, None] * (centre - node)
+    head = _blob_head_on(g, comp, n, i, shaft, length)
+    if head is None or head.score < RINGED_HEAD_MIN_SCORE or float(np.linalg.norm(head.tip - centre)) <= length:
+        return None  # no filled head, or its tip not beyond the blob's middle, away from the ring
+    path = np.array([centre, node, head.tip]) + offset
+    arrow = Arrow(tuple(path[0]), _resample_waypoints(path, config.waypoint_spacing_px), tuple(path[-1]),
+                  confidence=head.score)
+    return arrow, path
 
 
 def _circle_confidence(fit: EllipseFit) -> float:
@@ -2110,16 +2140,22 @@ def _blob_head(g: Graph, comp: np.ndarray, n: int, edge: int) -> _Head | None:
     filling it less, the ink nearest the corner farthest along the shaft's direction of
     travel; of a concave one, the ink farthest forward, less the pen's half-width.
     """
+    e = g.edges[edge]
+    return _blob_head_on(g, comp, n, edge, e.from_node(n), e.length)
+
+
+def _blob_head_on(g: Graph, comp: np.ndarray, n: int, edge: int, shaft: np.ndarray, length: float) -> _Head | None:
+    """_blob_head for the blob at node n with its shaft given as points leaving n (and their
+    length, px); edge is the graph edge the head is recorded on."""
     shape = _blob_shape(g, comp, n)
     if _is_round(shape) or _ring_at(comp, shape, g.half_width + 2):
         return None  # a tail dot or a thick tail ring, not a head
     size = _head_length(g.half_width)
-    if len(shape) > HEAD_MAX_AREA * size ** 2 and g.edges[edge].length < OBJECT_MAX_SHAFT * size:
+    if len(shape) > HEAD_MAX_AREA * size ** 2 and length < OBJECT_MAX_SHAFT * size:
         return None  # the face of a bright object of the ink's hue, a thin edge of it the "shaft"
     hull = cv2.convexHull(shape.astype(np.float32))
     solidity = min(1.0, len(shape) / max(cv2.contourArea(hull), 1.0))
     pointed = float(np.clip((0.75 - _roundness(shape)) / 0.25, 0.2, 1.0))  # a roundish dot scores low
-    shaft = g.edges[edge].from_node(n)
     attach = shaft[0]
     if solidity >= 0.85:
         tri_area, tri = cv2.minEnclosingTriangle(hull)

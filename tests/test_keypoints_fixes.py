@@ -1398,6 +1398,38 @@ def test_benchmark_open_v_against_a_thick_end_is_the_head(bench_backgrounds, see
             assert np.hypot(*(p.points["head"] - t.points["head"])) < 10.0
 
 
+@pytest.mark.parametrize("seed, idx", [(38, 38), (46, 33), (85, 45), (88, 39), (88, 52)])
+def test_benchmark_filled_head_touching_its_tail_ring(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric cases: a short arrow drawn with a 6-11 px pen whose filled head touches its
+    tail ring, the shaft between them inside the head's blob. The graph was one ring closing
+    on a blob and nothing else, so nothing was read (_ringed_head_arrow)."""
+    sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+def _ring_touching(shape: str) -> np.ndarray:
+    """A layer: a green tail ring (10 px pen) with a filled triangle pointing down-right, or a
+    filled disc, drawn against it."""
+    layer = np.zeros((240, 240, 4), np.uint8)
+    ink = (0, 230, 90, 255)
+    cv2.circle(layer, (80, 80), 16, ink, 10)
+    if shape == "triangle":
+        cv2.fillPoly(layer, [np.array([[77, 111], [111, 77], [122, 122]])], ink)
+    else:
+        cv2.circle(layer, (106, 106), 22, ink, -1)
+    return layer
+
+
+def test_filled_head_touching_a_tail_ring_is_an_arrow_and_a_disc_is_not() -> None:
+    ins = kp.extract(_ring_touching("triangle"))
+    (arrow,) = [sym for st in ins.steps for sym in st.symbols]
+    assert isinstance(arrow, Arrow)
+    assert np.hypot(arrow.tail[0] - 80, arrow.tail[1] - 80) < 3
+    assert np.hypot(arrow.head[0] - 122, arrow.head[1] - 122) < 6
+    with pytest.raises(KeypointError):
+        kp.extract(_ring_touching("disc"))  # a tail ring and a dot: no head, so no arrow
+
+
 @pytest.mark.parametrize("seed, idx", [(18, 54), (73, 38), (95, 47)])
 def test_benchmark_long_barb_folded_onto_a_short_shaft(bench_backgrounds, seed: int, idx: int) -> None:
     """Loose cases with a wide pen whose barb, drawn back along a short shaft, leaves a
