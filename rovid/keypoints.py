@@ -1851,7 +1851,9 @@ def _weak_thick_head(h: _Head) -> bool:
 def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
     """At a junction of a free barb, a shaft and a short free stub, the stub is the apex of a
     V whose other barb merged with the shaft: drop it and join barb and shaft, so that the
-    corner head finder sees one stroke turning back at the apex. (Unless the three edges
+    corner head finder sees one stroke turning back at the apex, when barb and shaft are at
+    most CORNER_MAX_SPREAD_DEG apart, or CORNER_RING_MAX_SPREAD_DEG when the shaft runs on to
+    a junction or blob (a tail ring or dot: see _corner_heads). (Unless the three edges
     already make an open V: a small V whose shaft meets it at the apex has two short barbs,
     the shorter no longer than a stub.)"""
     stub = 3.0 * g.half_width + 4.0
@@ -1865,10 +1867,12 @@ def _drop_apex_stubs(g: Graph, comp: np.ndarray) -> None:
         inc = sorted(inc, key=lambda i: g.edges[i].length)
         if g.edges[inc[0]].length > stub or g.nodes[g.other(inc[0], n)].kind != "end":
             continue
-        if g.nodes[g.other(inc[1], n)].kind != "end" and g.nodes[g.other(inc[2], n)].kind != "end":
+        free = [g.nodes[g.other(i, n)].kind == "end" for i in inc[1:]]
+        if not any(free):
             continue
+        spread = CORNER_MAX_SPREAD_DEG if all(free) else CORNER_RING_MAX_SPREAD_DEG
         d1, d2 = (_direction_at(g.edges[i].from_node(n), g.half_width, max(6.0, 3 * g.half_width)) for i in inc[1:])
-        if float(np.dot(d1, d2)) >= math.cos(math.radians(CORNER_MAX_SPREAD_DEG)) and _v_head(g, comp, n, inc) is None:
+        if float(np.dot(d1, d2)) >= math.cos(math.radians(spread)) and _v_head(g, comp, n, inc) is None:
             drop.add(inc[0])
     if drop:
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]

@@ -761,13 +761,14 @@ def test_thin_shaft_broken_into_short_dashes_is_bridged_to_its_tail(bench_backgr
 
 
 def test_strokes_read_as_nothing_are_warned_about_not_dropped(bench_backgrounds) -> None:
-    """Loose seed 13 case 43: a wide pen's short arrow whose V's tip runs onto a blue block,
-    its shaft joining the V close to the apex, leaves a tangle of short skeleton edges that
-    reads as neither an arrow nor a circle. It is not dropped without a word: the frame
-    holds nothing else, so extraction fails naming the colour and the region. (Seed 18 cases
-    25 and 54, which pinned this before, are now read: object separation had cut the first's
-    shaft, and the second's barb folded onto its shaft is merged with it.)"""
-    sk = make_case(43, Style.LOOSE, bench_backgrounds, 13)
+    """Geometric seed 109 case 59: a short green arrow over a dark green object whose filled
+    head thins to a junction of three short skeleton edges (no blob): it reads as neither an
+    arrow nor a circle. It is not dropped without a word: the frame holds nothing else, so
+    extraction fails naming the colour and the region. (Loose seed 18 cases 25 and 54 and
+    seed 13 case 43, which pinned this before, are now read: object separation had cut the
+    first's shaft, the second's barb folded onto its shaft is merged with it, and the
+    third's apex stub is dropped at a corner of up to 105 degrees.)"""
+    sk = make_case(59, Style.GEOMETRIC, bench_backgrounds, 109)
     (truth,) = [t for t in _items(sk.truth) if t.kind == "arrow"]
     with pytest.raises(ArrowWithoutHeadError, match="green strokes") as err:
         kp.extract(sk.image)
@@ -1428,6 +1429,19 @@ def test_filled_head_touching_a_tail_ring_is_an_arrow_and_a_disc_is_not() -> Non
     assert np.hypot(arrow.head[0] - 122, arrow.head[1] - 122) < 6
     with pytest.raises(KeypointError):
         kp.extract(_ring_touching("disc"))  # a tail ring and a dot: no head, so no arrow
+
+
+@pytest.mark.parametrize("seed, idx", [(13, 43), (39, 4), (70, 14), (110, 21)])
+def test_benchmark_apex_stub_dropped_at_a_wide_corner_on_a_stroke_from_a_ring(bench_backgrounds, seed: int,
+                                                                           idx: int) -> None:
+    """Loose cases whose V has one barb folded along the shaft, leaving a short stub at the
+    apex, the free barb and the shaft 90-105 degrees apart. The stub was kept (dropped only
+    under 90 degrees), so no corner head was looked for and the stroke was headless. Where
+    the shaft runs on to a junction or blob (a tail ring or dot), the stub is dropped up to
+    the corner head's 105 degrees for such strokes (_drop_apex_stubs). (70/14's tip is put
+    11.7 px short, at the ink's end less the pen.)"""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 12.0)
 
 
 @pytest.mark.parametrize("seed, idx", [(18, 54), (73, 38), (95, 47)])
