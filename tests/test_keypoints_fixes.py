@@ -979,7 +979,8 @@ def test_tail_end_weighs_roundness_between_two_thick_ends_and_never_tails_an_ope
     assert kp._tail_end(dot, closed_v) is dot
     fat_end, open_v = kp._Head(0, 0, tip, 0.67, 0.58), kp._Head(1, 1, tip, 0.5, 0.0)
     assert kp._tail_end(fat_end, open_v) is fat_end
-    assert kp._tail_end(open_v, kp._Head(0, 0, tip, 0.45, 0.15)).roundness == 0.15
+    faint_dot = kp._Head(0, 0, tip, 0.45, 0.15)
+    assert kp._tail_end(open_v, faint_dot) is faint_dot
     assert kp._tail_end(kp._Head(0, 0, tip, 0.9, 0.58), closed_v) is closed_v  # far better: kept as the head
     assert kp._tail_end(kp._Head(0, 0, tip, 0.85, 0.4), open_v) is open_v
 
