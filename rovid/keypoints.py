@@ -1449,7 +1449,7 @@ def _ringed_head_arrow(g: Graph, comp: np.ndarray, lp: _Loop, offset: np.ndarray
         return None
     centre, node = lp.fit.center, g.nodes[n].xy
     length = float(np.linalg.norm(centre - node))
-    shaft = node + np.linspace(0.0, 1.0, int(length) + 2)[:, None] * (centre - node)
+    shaft = resample_polyline(np.stack([node, centre]), 1.0)
     head = _blob_head_on(g, comp, n, i, shaft, length)
     if head is None or head.score < RINGED_HEAD_MIN_SCORE or float(np.linalg.norm(head.tip - centre)) <= length:
         return None  # no filled head, or its tip not beyond the blob's middle, away from the ring
