@@ -1244,6 +1244,7 @@ class _Parts:
     warnings: list[KeypointWarning] = field(default_factory=list)
     half_width: float = 1.0  # of the component's strokes, px
     cues: np.ndarray | None = None  # a frame's component: its ink_check.component_cues
+    marks: list[np.ndarray] = field(default_factory=list)  # digit-sized ink left when an object was split off
     path_cues: list[np.ndarray] = field(default_factory=list)  # ... and ink_check.path_cues, per arrow then circle
 
 
@@ -1284,6 +1285,9 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         split = separate_objects_by_colour(comp, rgb, dt, hw, config.max_stroke_width_px / 2)
         if split is not comp:
             comp = split
+            if _digit_sized(comp, config):
+                parts.marks.append(comp)  # a digit written on the object: an arm's number, not an arrow
+                return parts
             dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
             hw = stroke_half_width(comp, dt)
     if 2 * hw > config.max_stroke_width_px and not _partly_stroke(comp, dt, config.max_stroke_width_px):
@@ -1312,6 +1316,12 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         paths += [ink_check.rim_points(np.asarray(c.center) - offset, c.radius) for c in parts.circles]
         parts.path_cues = [ink_check.path_cues(rgb, comp, dt, hw, pts, entry.references) for pts in paths]
     return parts
+
+
+def _digit_sized(comp: np.ndarray, config: KeypointConfig) -> bool:
+    """Whether all of a component's ink fits in a digit's box (see KeypointConfig.digit_max_size_px)."""
+    x, y, w, h = cv2.boundingRect(comp)
+    return 0 < max(w, h) <= config.digit_max_size_px
 
 
 EDGE_BLEND_MAX_HW = 1.5  # only marks this thin (half-width, px) can be an edge's blend
@@ -2922,6 +2932,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
         parsed.append(parts)
+        small += [(region, mark) for mark in parts.marks]
     if rgb is not None:
         parsed += _circles_from_arcs(parsed, rgb, mask, config)
         _join_broken_shafts(parsed, config)

@@ -1465,3 +1465,27 @@ def test_benchmark_ring_halves_and_notches_are_not_merged_as_barbs(bench_backgro
     9-px edge beside a 22-px one; merged, the block read as an arrow."""
     sk = make_case(idx, style, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+def test_digit_written_across_a_same_hue_box_names_the_arm() -> None:
+    """A flagged "1" drawn across the edge of a green box beside a circle: once the box is
+    split off by colour, what is left is a digit, which names the arm. It was parsed as
+    strokes, and its flag read as a filled head (an arrow of confidence 0.45, arm unset)."""
+    bg = _grey()
+    cv2.rectangle(bg, (200, 150), (260, 190), GREEN_BOX, -1)
+    sk = draw_sketch(bg, [[CircleSpec((420.0, 300.0), 50.0)]], DrawOptions(stroke_width_px=4.0), seed=3, jpeg_quality=90)
+    img = sk.image.copy()
+    for end in ((240, 208), (234, 191)):
+        cv2.line(img, (240, 185), end, (0, 230, 90), 3)
+    ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    (circle,) = kp.extract(cv2.imdecode(jpeg, cv2.IMREAD_UNCHANGED)).steps[0].symbols
+    assert isinstance(circle, Circle) and circle.arm == 1
+
+
+@pytest.mark.parametrize("seed, idx", [(72, 28), (99, 40)])
+def test_benchmark_digit_on_a_same_hue_block_is_not_an_arrow(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric cases in sim renders: an arm digit written on a green or blue block of the
+    ink's hue. With the block split off, the digit alone was parsed as strokes and read as a
+    short arrow (_digit_sized)."""
+    sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 10.0)
