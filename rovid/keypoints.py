@@ -678,6 +678,22 @@ def _partly_stroke(comp: np.ndarray, dt: np.ndarray, max_width: float) -> bool:
     return len(heights) > 0 and float(np.mean(2 * (heights - 0.5) <= max_width)) >= STROKE_RIDGE_MIN_SHARE
 
 
+WIDE_PEN_MARGIN_PX = 4.0  # a component up to this much thicker than the widest pen may still be one ...
+WIDE_PEN_MAX_SOLIDITY = 0.7  # ... when it fills at most this much of its convex hull
+
+
+def _wide_pen_stroke(comp: np.ndarray, hw: float, max_width: float) -> bool:
+    """Whether a component a little thicker than max_width (px; by WIDE_PEN_MARGIN_PX at
+    most) is still a stroke: the widest pen, widened where a hand slows and by its blend with
+    a dark background, drawn as a short arrow, whose V head and shaft leave most of their
+    convex hull empty. The face of an object of the ink's hue is (nearly) convex."""
+    if 2 * hw > max_width + WIDE_PEN_MARGIN_PX:
+        return False
+    contours, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    outline = max(contours, key=cv2.contourArea)
+    return cv2.contourArea(outline) <= WIDE_PEN_MAX_SOLIDITY * cv2.contourArea(cv2.convexHull(outline))
+
+
 INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
 OBJECT_MAX_FAR_FRACTION = 0.5  # at most this fraction of what a split takes away lies away from the thick parts
 
@@ -1290,7 +1306,8 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
                 return parts
             dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
             hw = stroke_half_width(comp, dt)
-    if 2 * hw > config.max_stroke_width_px and not _partly_stroke(comp, dt, config.max_stroke_width_px):
+    if 2 * hw > config.max_stroke_width_px and not (_partly_stroke(comp, dt, config.max_stroke_width_px)
+                                                    or _wide_pen_stroke(comp, hw, config.max_stroke_width_px)):
         return parts  # an object of the ink's hue, not a drawn stroke
     if rgb is not None and not _vivid(comp, rgb, dt, hw, entry):
         return parts  # the rim or shadow of a dull object of the ink's hue

@@ -1489,3 +1489,25 @@ def test_benchmark_digit_on_a_same_hue_block_is_not_an_arrow(bench_backgrounds, 
     short arrow (_digit_sized)."""
     sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 10.0)
+
+
+def test_wide_pen_stroke_tells_a_short_thick_arrow_from_a_block_face() -> None:
+    arrow = np.zeros((120, 160), np.uint8)
+    cv2.polylines(arrow, [np.array([[20, 60], [110, 60]]), np.array([[80, 25], [120, 60], [80, 95]])], False, 1, 19)
+    block = np.zeros((120, 160), np.uint8)
+    cv2.rectangle(block, (20, 40), (120, 75), 1, -1)
+    assert kp._wide_pen_stroke(arrow, 9.5, 18.0)
+    assert not kp._wide_pen_stroke(block, 9.5, 18.0)  # convex: an object's face
+    assert not kp._wide_pen_stroke(arrow, 11.5, 18.0)  # thicker than any pen, however it is shaped
+
+
+@pytest.mark.parametrize("seed, idx", [(57, 39), (74, 52)])
+def test_benchmark_widest_pen_short_arrow_over_a_dark_ground(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases: a short green arrow drawn with the widest pen over a dark background,
+    whose commonest ridge is 19 px across (a hand's slow stroke and the blend widen it past
+    max_stroke_width_px): it was taken for an object and nothing was read. A component up
+    to 4 px thicker that leaves most of its convex hull empty is a stroke (_wide_pen_stroke).
+    (One barb of each V is folded onto the shaft: the corner's tip is put 17-18 px off, under
+    one pen's width.)"""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 20.0)
