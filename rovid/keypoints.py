@@ -1866,7 +1866,7 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 CORNER_MAX_SPREAD_DEG = 90.0  # widest angle between a barb and the shaft at a corner head (a folded V: its full spread)
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
-CORNER_RING_MAX_SPREAD_DEG = 105.0  # widest angle at a corner head on a stroke from a tail ring or dot
+CORNER_RING_MAX_SPREAD_DEG = 110.0  # widest angle at a corner head on a stroke from a tail ring or dot (a folded V: 105.3 measured)
 CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 
 

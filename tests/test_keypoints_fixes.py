@@ -1432,15 +1432,15 @@ def test_filled_head_touching_a_tail_ring_is_an_arrow_and_a_disc_is_not() -> Non
         kp.extract(_ring_touching("disc"))  # a tail ring and a dot: no head, so no arrow
 
 
-@pytest.mark.parametrize("seed, idx", [(13, 43), (39, 4), (70, 14), (110, 21)])
+@pytest.mark.parametrize("seed, idx", [(13, 43), (39, 4), (70, 14), (110, 21), (49, 4)])
 def test_benchmark_apex_stub_dropped_at_a_wide_corner_on_a_stroke_from_a_ring(bench_backgrounds, seed: int,
                                                                            idx: int) -> None:
     """Loose cases whose V has one barb folded along the shaft, leaving a short stub at the
-    apex, the free barb and the shaft 90-105 degrees apart. The stub was kept (dropped only
+    apex, the free barb and the shaft 90-105.3 degrees apart. The stub was kept (dropped only
     under 90 degrees), so no corner head was looked for and the stroke was headless. Where
     the shaft runs on to a junction or blob (a tail ring or dot), the stub is dropped up to
-    the corner head's 105 degrees for such strokes (_drop_apex_stubs). (70/14's tip is put
-    11.7 px short, at the ink's end less the pen.)"""
+    the corner head's 110 degrees for such strokes (_drop_apex_stubs; 49/4 measures 105.3).
+    (70/14's tip is put 11.7 px short, at the ink's end less the pen.)"""
     sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 12.0)
 
