@@ -1260,8 +1260,8 @@ class _Parts:
     warnings: list[KeypointWarning] = field(default_factory=list)
     half_width: float = 1.0  # of the component's strokes, px
     cues: np.ndarray | None = None  # a frame's component: its ink_check.component_cues
-    marks: list[np.ndarray] = field(default_factory=list)  # digit-sized ink left when an object was split off
     path_cues: list[np.ndarray] = field(default_factory=list)  # ... and ink_check.path_cues, per arrow then circle
+    marks: list[np.ndarray] = field(default_factory=list)  # digit-sized ink left when an object was split off
 
 
 @dataclass
@@ -1337,7 +1337,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
 
 def _digit_sized(comp: np.ndarray, config: KeypointConfig) -> bool:
     """Whether all of a component's ink fits in a digit's box (see KeypointConfig.digit_max_size_px)."""
-    x, y, w, h = cv2.boundingRect(comp)
+    _, _, w, h = cv2.boundingRect(comp)
     return 0 < max(w, h) <= config.digit_max_size_px
 
 
@@ -1866,7 +1866,7 @@ def _without_apex_spurs(g: Graph, n: int, inc: list[int]) -> list[int]:
 
 CORNER_MAX_SPREAD_DEG = 90.0  # widest angle between a barb and the shaft at a corner head (a folded V: its full spread)
 CORNER_MIN_BARB_SPAN = 1.5  # ... whose barb's direction is measured over at least this many half-widths
-CORNER_RING_MAX_SPREAD_DEG = 110.0  # widest angle at a corner head on a stroke from a tail ring or dot (a folded V: 105.3 measured)
+CORNER_RING_MAX_SPREAD_DEG = 110.0  # widest angle at a corner head on a stroke from a tail ring or dot (105.3 seen)
 CORNER_DOT_MAX_SCORE = 0.3  # a thick end read as a head this weak is taken for a tail dot there
 
 
