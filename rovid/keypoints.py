@@ -1549,6 +1549,7 @@ BLOB_RING_COVERAGE_SLACK_DEG = 40.0
 
 
 LOOP_START_MIN_SHAFT = 1.0  # a stroke leaving a loop it started with runs on at least this many head lengths
+LOOP_START_BLOB_SHAFT = 0.5  # ... or this fraction of that into a blob (a thick head takes up the rest)
 
 
 def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:
@@ -1564,7 +1565,9 @@ def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:
             if g.nodes[end].kind != "end" or e.a == e.b or e.length < shaft_min + 2 * math.pi * 3.0:
                 continue
             pts = e.from_node(end)
-            k = _loop_start(pts, g.half_width, config, shaft_min)
+            # a shaft running into a thick head (a V closed into a blob) ends in it: less of it is left in the edge
+            into_blob = g.nodes[g.other(i, end)].kind == "blob"
+            k = _loop_start(pts, g.half_width, config, LOOP_START_BLOB_SHAFT * shaft_min if into_blob else shaft_min)
             if k is None:
                 continue
             other = g.other(i, end)

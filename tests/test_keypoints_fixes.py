@@ -1511,3 +1511,21 @@ def test_benchmark_widest_pen_short_arrow_over_a_dark_ground(bench_backgrounds, 
     one pen's width.)"""
     sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 20.0)
+
+
+@pytest.mark.parametrize("seed, idx", [(17, 9), (114, 19)])
+def test_benchmark_circle_running_on_into_a_short_shaft_and_a_thick_head(bench_backgrounds, seed: int,
+                                                                        idx: int) -> None:
+    """Loose cases: a circle drawn in one stroke with the arrow that leaves it, the pen so
+    wide that the V closes into a blob. The edge from the circle's start runs into the blob
+    with under a head length of shaft left after the loop closes, so it was not split at the
+    rim (LOOP_START_MIN_SHAFT): the whole edge was fitted as the circle and the arrow lost.
+    Into a blob, half a head length is enough (LOOP_START_BLOB_SHAFT). Every symbol is
+    matched, and that step-1 arrow's keypoints lie within 12 px (17/9's step-2 rotation,
+    unchanged, has its head 25 px off)."""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    arrows = [(t, p) for t, p in _all_matched(sk, kp.extract(sk.image)) if t.kind == "arrow" and t.step == 1]
+    assert arrows
+    for t, p in arrows:
+        for key in t.points:
+            assert np.hypot(*(p.points[key] - t.points[key])) < 12.0
