@@ -1433,7 +1433,7 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
     prune(g, lone_shafts)
     _drop_apex_stubs(g, comp)
     _split_loop_starts(g, config)
-    loops = _find_loops(g, config)
+    loops = _find_loops(g, comp, config)
     used = set().union(*(lp.edges for lp in loops)) if loops else set()
     _absorb_overshoots(g, loops, used)
     on_circles = set().union(*(lp.nodes for lp in loops if not lp.ring))
@@ -1490,13 +1490,16 @@ def _circle_confidence(fit: EllipseFit) -> float:
     return float(np.clip(1.0 - fit.residual / 0.25, 0.0, 1.0) * min(1.0, fit.coverage_deg / 340.0))
 
 
-def _find_loops(g: Graph, config: KeypointConfig) -> list[_Loop]:
-    """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a node."""
+def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loop]:
+    """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a
+    node (not at the apex of an open V, whose shaft and curved barb may sweep a ring)."""
     cands: list[tuple[set[int], np.ndarray, float]] = []
     for i, e in enumerate(g.edges):
         cands.append(({i}, e.pts, e.length))
     for n in range(len(g.nodes)):
         inc = g.incident(n)
+        if len(inc) == 3 and len(set(inc)) == 3 and _v_head(g, comp, n, inc) is not None:
+            continue
         for x in range(len(inc)):
             for y in range(x + 1, len(inc)):
                 if inc[x] != inc[y]:

@@ -1529,3 +1529,14 @@ def test_benchmark_circle_running_on_into_a_short_shaft_and_a_thick_head(bench_b
     for t, p in arrows:
         for key in t.points:
             assert np.hypot(*(p.points[key] - t.points[key])) < 12.0
+
+
+@pytest.mark.parametrize("seed, idx", [(46, 59), (61, 48)])
+def test_benchmark_v_whose_shaft_and_curved_barb_sweep_a_ring(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases: an open V whose shaft and one long barb curve round far enough that the
+    pair of edges at the apex fits a circle (46/59) or a tail ring (61/48); the loop took
+    the shaft and the arrow was lost (or read as a circle). No loop is made of two edges at
+    the apex of an open V (_find_loops). (46/59's tip is put 14.4 px short with a 13 px pen,
+    at the ink's end less the pen.)"""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    _assert_matched_within(sk, kp.extract(sk.image), 16.0)
