@@ -1493,25 +1493,30 @@ def _circle_confidence(fit: EllipseFit) -> float:
 def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loop]:
     """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a
     node (not at the apex of an open V, whose shaft and curved barb may sweep a ring)."""
-    cands: list[tuple[set[int], np.ndarray, float]] = []
+    cands: list[tuple[set[int], np.ndarray, float, int | None]] = []  # edges, points, arc, the node a pair meets at
     for i, e in enumerate(g.edges):
-        cands.append(({i}, e.pts, e.length))
+        cands.append(({i}, e.pts, e.length, None))
     for n in range(len(g.nodes)):
         inc = g.incident(n)
-        if len(inc) == 3 and len(set(inc)) == 3 and _v_head(g, comp, n, inc) is not None:
-            continue
         for x in range(len(inc)):
             for y in range(x + 1, len(inc)):
                 if inc[x] != inc[y]:
                     pts = np.concatenate([g.edges[inc[x]].from_node(n)[::-1], g.edges[inc[y]].from_node(n)])
-                    cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length))
+                    cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length, n))
     ring_max = max(13.0, 4.6 * g.half_width)
     loops: list[_Loop] = []
     taken: set[int] = set()
     scored = []
-    for edges, pts, arc in cands:
+    apex: dict[int, bool] = {}  # per node a pair meets at: whether it is an open V's apex (asked only when needed)
+    for edges, pts, arc, n in cands:
         if len(pts) < 8 or not _could_be_loop(pts, arc):
             continue
+        if n is not None:
+            if n not in apex:
+                inc = g.incident(n)
+                apex[n] = len(inc) == 3 and len(set(inc)) == 3 and _v_head(g, comp, n, inc) is not None
+            if apex[n]:
+                continue
         fit = _loop_fit(pts, arc, g.half_width)
         if fit is None:
             continue
