@@ -1137,7 +1137,7 @@ def _merge_parallel_edges(g: Graph, limit: float) -> None:
     up to a barb's length (BARB_MAX_HEADS head lengths) are merged too when they leave both
     nodes side by side (see _side_by_side), never as a ring's halves do: a long barb
     folded onto a short shaft."""
-    longest = BARB_MAX_HEADS * limit
+    longest = FOLDED_BARB_MAX_HEADS * limit
     best: dict[tuple[int, int], int] = {}
     drop = set()
     for i, e in enumerate(g.edges):
@@ -1154,6 +1154,7 @@ def _merge_parallel_edges(g: Graph, limit: float) -> None:
         g.edges = [e for i, e in enumerate(g.edges) if i not in drop]
 
 
+FOLDED_BARB_MAX_HEADS = 2.0  # a barb folded back along the shaft is merged with it up to this many head lengths
 SIDE_BY_SIDE_MAX_DEG = 60.0  # two edges leaving a node this close in direction run side by side
 SIDE_BY_SIDE_MIN_RATIO = 0.5  # ... when the shorter is at least this share of the longer (a barb and the shaft it follows)
 

@@ -1540,3 +1540,13 @@ def test_benchmark_v_whose_shaft_and_curved_barb_sweep_a_ring(bench_backgrounds,
     at the ink's end less the pen.)"""
     sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
     _assert_matched_within(sk, kp.extract(sk.image), 16.0)
+
+
+def test_benchmark_barb_folded_along_the_whole_shaft_to_the_ring(bench_backgrounds) -> None:
+    """Loose 42/59: a V's barb folded back along the whole shaft to the tail ring, 64 px
+    long, leaves two edges between ring and apex, side by side. They were merged only up to
+    a barb's 1.6 head lengths (60 px here), so no head was found and the strokes were left
+    over (a headless warning); a folded barb is merged up to 2 head lengths
+    (FOLDED_BARB_MAX_HEADS). (The tip is put 16 px off, at the folded corner.)"""
+    sk = make_case(59, Style.LOOSE, bench_backgrounds, 42)
+    _assert_matched_within(sk, kp.extract(sk.image), 20.0)
