@@ -1134,9 +1134,9 @@ def _blob_and_ring(g: Graph, e: Edge, looped: set[int]) -> bool:
 def _merge_parallel_edges(g: Graph, limit: float) -> None:
     """Two short edges between the same two nodes enclose a small hole: a wide pen's barb
     drawn back along the shaft, or a notch in a thick stroke. Keep the shorter edge. Edges
-    up to a barb's length (BARB_MAX_HEADS head lengths) are merged too when they leave both
-    nodes side by side (see _side_by_side), never as a ring's halves do: a long barb
-    folded onto a short shaft."""
+    up to a folded barb's length (FOLDED_BARB_MAX_HEADS head lengths) are merged too when
+    they leave both nodes side by side (see _side_by_side), never as a ring's halves do: a
+    long barb folded onto a short shaft."""
     longest = FOLDED_BARB_MAX_HEADS * limit
     best: dict[tuple[int, int], int] = {}
     drop = set()
@@ -1494,30 +1494,25 @@ def _circle_confidence(fit: EllipseFit) -> float:
 def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loop]:
     """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a
     node (not at the apex of an open V, whose shaft and curved barb may sweep a ring)."""
-    cands: list[tuple[set[int], np.ndarray, float, int | None]] = []  # edges, points, arc, the node a pair meets at
+    cands: list[tuple[set[int], np.ndarray, float]] = []
     for i, e in enumerate(g.edges):
-        cands.append(({i}, e.pts, e.length, None))
+        cands.append(({i}, e.pts, e.length))
     for n in range(len(g.nodes)):
         inc = g.incident(n)
+        if len(inc) == 3 and len(set(inc)) == 3 and _v_head(g, comp, n, inc) is not None:
+            continue
         for x in range(len(inc)):
             for y in range(x + 1, len(inc)):
                 if inc[x] != inc[y]:
                     pts = np.concatenate([g.edges[inc[x]].from_node(n)[::-1], g.edges[inc[y]].from_node(n)])
-                    cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length, n))
+                    cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length))
     ring_max = max(13.0, 4.6 * g.half_width)
     loops: list[_Loop] = []
     taken: set[int] = set()
     scored = []
-    apex: dict[int, bool] = {}  # per node a pair meets at: whether it is an open V's apex (asked only when needed)
-    for edges, pts, arc, n in cands:
+    for edges, pts, arc in cands:
         if len(pts) < 8 or not _could_be_loop(pts, arc):
             continue
-        if n is not None:
-            if n not in apex:
-                inc = g.incident(n)
-                apex[n] = len(inc) == 3 and len(set(inc)) == 3 and _v_head(g, comp, n, inc) is not None
-            if apex[n]:
-                continue
         fit = _loop_fit(pts, arc, g.half_width)
         if fit is None:
             continue
@@ -1574,12 +1569,12 @@ def _split_loop_starts(g: Graph, config: KeypointConfig) -> None:
             if g.nodes[end].kind != "end" or e.a == e.b or e.length < shaft_min + 2 * math.pi * 3.0:
                 continue
             pts = e.from_node(end)
+            other = g.other(i, end)
             # a shaft running into a thick head (a V closed into a blob) ends in it: less of it is left in the edge
-            into_blob = g.nodes[g.other(i, end)].kind == "blob"
+            into_blob = g.nodes[other].kind == "blob"
             k = _loop_start(pts, g.half_width, config, LOOP_START_BLOB_SHAFT * shaft_min if into_blob else shaft_min)
             if k is None:
                 continue
-            other = g.other(i, end)
             g.nodes.append(Node("junction", pts[k].copy()))
             j = len(g.nodes) - 1
             g.edges[i] = Edge(end, j, pts[:k + 1])
