@@ -7,7 +7,10 @@ through reads as a weak arrow or circle: the face of a blue block, a strip of a 
 beside a stroke, an arc of pink along the anti-aliased rim of a red can. Each symbol of a
 frame is scored by a logistic function of cues of the ink component it came from and of the
 symbol itself (CUES, all scale-free); one scoring below MIN_INK_PROBABILITY is dropped, as the
-module already drops an "arrow" shorter than its own head.
+module already drops an "arrow" shorter than its own head. Before that, a symbol drawn with a
+wide enough pen must pass a fixed test (is_blended_ink): the colours along its stroke must be
+blends of the ink with what lies beside them, as drawn ink's are and a face of an object of
+its hue's are not.
 
 COEFFICIENTS were fitted (fit) on symbols harvested (harvest) from synthetic sketches in both
 styles, drawn with seeds the benchmark never uses over sim tabletops it never renders,
@@ -88,6 +91,61 @@ def path_cues(rgb: np.ndarray, comp: np.ndarray, dt: np.ndarray, hw: float, pts:
     ref = float(np.sqrt(np.min(np.sum((np.asarray(references, np.float32) - pix[n // 2]) ** 2, axis=1))))
     spread = float((pix[(3 * n) // 4] - pix[n // 4]).mean())
     return np.array([ref / 255.0, spread / 255.0, float(np.count_nonzero(dt[ys, xs] > 2.0 * hw + 1.0)) / n])
+
+
+# A pen at least BLEND_CHECK_MIN_HW wide (half-width, px) lays ink over what lies beside its
+# strokes: every colour along a drawn stroke is a blend of one of the ink's references with
+# the mean colour of the pixels around it that are not ink (layer opacity, anti-aliasing and
+# JPEG move it along that line, not off it). A symbol whose stroke colours lie, at the
+# median, more than MAX_BLEND_RESIDUAL of full scale off every such line is the face of an
+# object of the ink's hue. In the training harvest (TRAIN_SEEDS) at these pens, none of the
+# 9,080 drawn symbols lay more than 0.092 off; 7 of the 30 that matched nothing lay 0.165 or
+# more off. Thinner pens are left to the logistic check: the blend of a 3 px stroke is lost
+# to JPEG's colour subsampling often enough (38 of 2,131 drawn ones over 0.1).
+BLEND_CHECK_MIN_HW = 2.0
+MAX_BLEND_RESIDUAL = 0.125
+BLEND_WINDOW_PX = 3  # "around": within the half-width, rounded up, plus this many px
+BLEND_MIN_BESIDE = 3  # a stroke pixel with fewer non-ink pixels around it is not judged
+BLEND_MAX_SAMPLES = 64  # stroke pixels judged per symbol, evenly spread
+
+
+def blend_residual(rgb: np.ndarray, comp: np.ndarray, hw: float, pts: np.ndarray,
+                   references: Iterable[tuple[int, int, int]]) -> float:
+    """How far (median, over full scale) the colours along a symbol's stroke (pts (N, 2) x, y
+    in the crop's pixels; those off the ink left out) lie from every blend of a reference
+    colour with the mean of the pixels around each that are neither the component comp nor
+    its 1 px rim; 0.0 where none can be judged."""
+    h, w = comp.shape
+    xy = np.round(pts).astype(int)
+    xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
+    on = comp[ys, xs] > 0
+    xs, ys = xs[on], ys[on]
+    if len(xs) > BLEND_MAX_SAMPLES:
+        pick = np.linspace(0, len(xs) - 1, BLEND_MAX_SAMPLES).astype(int)
+        xs, ys = xs[pick], ys[pick]
+    side = 2 * (int(math.ceil(hw)) + BLEND_WINDOW_PX) + 1
+    beside = (cv2.dilate(comp, np.ones((3, 3), np.uint8)) == 0).astype(np.float32)
+    count = cv2.boxFilter(beside, -1, (side, side), normalize=False)[ys, xs]
+    ok = count >= BLEND_MIN_BESIDE
+    if not ok.any():
+        return 0.0
+    image = rgb.astype(np.float32)
+    total = cv2.boxFilter(image * beside[..., None], -1, (side, side), normalize=False)[ys[ok], xs[ok]]
+    under = total / count[ok][:, None]
+    colour = image[ys[ok], xs[ok]]
+    off = np.full(len(colour), np.inf, np.float32)
+    for ref in np.asarray(references, np.float32):
+        line = ref[None] - under
+        t = np.clip(((colour - under) * line).sum(axis=1) / np.maximum((line * line).sum(axis=1), 1e-6), 0.0, 1.0)
+        off = np.minimum(off, np.linalg.norm(colour - (under + t[:, None] * line), axis=1))
+    return float(np.median(off)) / 255.0
+
+
+def is_blended_ink(rgb: np.ndarray, comp: np.ndarray, hw: float, pts: np.ndarray,
+                   references: Iterable[tuple[int, int, int]]) -> bool:
+    """Whether a frame's symbol drawn at half-width hw (px) along pts can be ink (see
+    MAX_BLEND_RESIDUAL); thinner pens always can."""
+    return hw < BLEND_CHECK_MIN_HW or blend_residual(rgb, comp, hw, pts, references) <= MAX_BLEND_RESIDUAL
 
 
 def rim_points(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:

@@ -1327,6 +1327,8 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
             if (_troubles(alt, config), _unread(alt)) < (_troubles(parts, config), _unread(parts)):
                 parts = alt
                 parts.half_width = hw
+    if rgb is not None and entry is not None:
+        _drop_unblended(parts, comp, rgb, offset, entry)
     sure = [a.confidence for a, _ in parts.arrows] + [c.confidence for c in parts.circles]
     if rgb is not None and entry is not None and sure and min(sure) < ink_check.CHECK_BELOW_CONFIDENCE:
         parts.cues = ink_check.component_cues(comp, rgb, dt, hw, others)
@@ -1334,6 +1336,15 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         paths += [ink_check.rim_points(np.asarray(c.center) - offset, c.radius) for c in parts.circles]
         parts.path_cues = [ink_check.path_cues(rgb, comp, dt, hw, pts, entry.references) for pts in paths]
     return parts
+
+
+def _drop_unblended(parts: _Parts, comp: np.ndarray, rgb: np.ndarray, offset: np.ndarray, entry: PaletteEntry) -> None:
+    """Drop the symbols of a frame component whose stroke colours are no blend of the ink
+    with what lies beside them (ink_check.is_blended_ink): the faces of objects of its hue."""
+    hw, refs = parts.half_width, entry.references
+    parts.arrows = [(a, pts) for a, pts in parts.arrows if ink_check.is_blended_ink(rgb, comp, hw, pts - offset, refs)]
+    parts.circles = [c for c in parts.circles if ink_check.is_blended_ink(
+        rgb, comp, hw, ink_check.rim_points(np.asarray(c.center) - offset, c.radius), refs)]
 
 
 def _digit_sized(comp: np.ndarray, config: KeypointConfig) -> bool:

@@ -46,6 +46,34 @@ def test_cues_tell_a_pen_stroke_from_a_shaded_block() -> None:
     assert face["thick"] > 0.5 and face["spread"] > 0.05 and face["off_reference"] > line["off_reference"]
 
 
+def _laid(colour: tuple[int, int, int], opacity: float, background: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 5 px anti-aliased stroke of colour laid at opacity over background: the frame, the
+    ink mask and points along the stroke."""
+    cover = np.zeros(background.shape[:2], np.float32)
+    cv2.line(cover, (20, 60), (180, 70), 1.0, 5, cv2.LINE_AA)
+    a = (cover * opacity)[..., None]
+    rgb = np.round(a * np.array(colour, np.float32) + (1 - a) * background).astype(np.uint8)
+    xs = np.arange(30.0, 171.0)
+    return rgb, (cover > 0.2).astype(np.uint8), np.stack([xs, 60 + (xs - 20) / 16], axis=1)
+
+
+def test_blend_residual_tells_ink_over_any_background_from_a_face_of_its_hue() -> None:
+    rng = np.random.default_rng(0)
+    wood = np.clip(np.array([170, 110, 60]) + rng.normal(0, 8, (120, 200, 3)), 0, 255).astype(np.float32)
+    dark = np.full((120, 200, 3), (20, 60, 30), np.float32)
+    for background in (wood, dark):
+        for opacity in (0.85, 1.0):  # translucent ink lies on the line between its colour and the ground
+            rgb, comp, pts = _laid(GREEN[0], opacity, background)
+            assert ink_check.blend_residual(rgb, comp, 2.5, pts, GREEN) < 0.03
+            assert ink_check.is_blended_ink(rgb, comp, 2.5, pts, GREEN)
+    # the lit face of a green box: the ink's hue, but no blend of the ink with the wood around it
+    rgb, comp, pts = _laid((40, 150, 40), 1.0, wood)
+    assert ink_check.blend_residual(rgb, comp, 2.5, pts, GREEN) > ink_check.MAX_BLEND_RESIDUAL
+    assert not ink_check.is_blended_ink(rgb, comp, 2.5, pts, GREEN)
+    # a thinner pen is not judged by its blend: JPEG's colour subsampling smears it
+    assert ink_check.is_blended_ink(rgb, comp, 1.5, pts, GREEN)
+
+
 def test_fit_recovers_a_known_logistic_model() -> None:
     rng = np.random.default_rng(3)
     X = np.column_stack([np.ones(6000), rng.normal(size=(6000, 3))])
@@ -83,5 +111,22 @@ def test_object_read_as_a_symbol_is_dropped(bench_backgrounds, seed: int, style:
     with mock.patch.object(ink_check, "is_ink", return_value=True):
         unchecked = _items(kp.extract(sk.image))
     assert len(unchecked) > len(truth)  # the object's symbol, without the check
+    checked = _items(kp.extract(sk.image))
+    assert len(checked) == len(truth) == len(_match(truth, checked))
+
+
+# Benchmark cases where the face of a blue or green sim block (or a real object of the ink's
+# hue), cut up by a stroke drawn across it, was read as a confident arrow of the ink's step:
+# its colours are no blend of the ink with the ground around it. (seed, style, index)
+UNBLENDED_FACE_CASES = [(0, "loose", 28), (8, "loose", 52), (19, "loose", 16), (42, "geometric", 25)]
+
+
+@pytest.mark.parametrize("seed,style,index", UNBLENDED_FACE_CASES)
+def test_face_of_an_object_of_the_inks_hue_is_dropped(bench_backgrounds, seed: int, style: str, index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    truth = _items(sk.truth)
+    with mock.patch.object(ink_check, "is_blended_ink", return_value=True):
+        unchecked = _items(kp.extract(sk.image))
+    assert len(unchecked) > len(truth)  # the face's "arrow", without the blend test
     checked = _items(kp.extract(sk.image))
     assert len(checked) == len(truth) == len(_match(truth, checked))
