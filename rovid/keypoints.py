@@ -2800,15 +2800,17 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
 # pixels that unmix as ink against their local background (the median of eight pixels
 # UNMIX_SAMPLE_PX around, one per compass direction: the pen crosses at most two of them):
 # at least UNMIX_MIN_ALPHA of the way from the background to a reference colour of the
-# ink (about half covered, so the grown stroke is no wider than the pen), and within
-# UNMIX_MAX_RESIDUAL (8-bit RGB) of that line.
+# ink (over a third covered: the centre of a 2 px pen over wood unmixes at 0.37-0.6, and the
+# stroke grown is still little wider than the pen), and within UNMIX_MAX_RESIDUAL (8-bit
+# RGB) of that line. Over seeds 0-121, 0.38 read 11 more sketches and lost 3 against 0.45;
+# 0.41 and 0.34 did less well (6 and 11 more, 3 and 5 lost).
 UNMIX_MAX_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are thin
 UNMIX_MIN_DASH_PX = 4  # ... at least this long (px)
 UNMIX_MAX_DASH_WIDTH_PX = 2.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
 UNMIX_REACH_PX = 2
 UNMIX_STEPS = 12
 UNMIX_SAMPLE_PX = 7
-UNMIX_MIN_ALPHA = 0.45
+UNMIX_MIN_ALPHA = 0.38
 UNMIX_MAX_ALPHA = 1.3
 UNMIX_MAX_RESIDUAL = 28.0
 UNMIX_MIN_CONTRAST = 80.0  # the ink and its background at least this far apart (8-bit RGB)

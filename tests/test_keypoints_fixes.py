@@ -1550,3 +1550,18 @@ def test_benchmark_barb_folded_along_the_whole_shaft_to_the_ring(bench_backgroun
     (FOLDED_BARB_MAX_HEADS). (The tip is put 16 px off, at the folded corner.)"""
     sk = make_case(59, Style.LOOSE, bench_backgrounds, 42)
     _assert_matched_within(sk, kp.extract(sk.image), 20.0)
+
+
+@pytest.mark.parametrize("seed, idx", [(58, 29), (104, 40), (106, 49), (33, 22)])
+def test_benchmark_thin_pen_whose_blend_is_under_half_ink(bench_backgrounds, seed: int, idx: int) -> None:
+    """Loose cases: a 2-2.3 px pen, pink or blue over wood or grey, whose mask is dashes;
+    along the stroke its pixels unmix at 0.37-0.6 of the way from the ground to the ink, so
+    growing the dashes through pixels at least 0.45 of the way (unmix_thin_ink) stopped
+    short and the head was lost or taken for a separate arrow. From 0.38 of the way
+    (UNMIX_MIN_ALPHA) every symbol is read, each keypoint within 8 px."""
+    sk = make_case(idx, Style.LOOSE, bench_backgrounds, seed)
+    truth = _items(sk.truth)
+    with mock.patch.object(kp, "UNMIX_MIN_ALPHA", 0.45):
+        before = _items(kp.extract(sk.image))
+    assert len(_match(truth, before)) < len(truth)
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
