@@ -2806,7 +2806,8 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
 # 0.41 and 0.34 did less well (6 and 11 more, 3 and 5 lost).
 UNMIX_MAX_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are thin
 UNMIX_MIN_DASH_PX = 4  # ... at least this long (px)
-UNMIX_MAX_DASH_WIDTH_PX = 2.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
+UNMIX_MAX_DASH_WIDTH_PX = 3.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
+# (JPEG smears a 2-3 px pen's blend: 3.5 rather than 2.5 read 8 more sketches over seeds 0-121, lost 1)
 UNMIX_REACH_PX = 2
 UNMIX_STEPS = 12
 UNMIX_SAMPLE_PX = 7

@@ -1565,3 +1565,20 @@ def test_benchmark_thin_pen_whose_blend_is_under_half_ink(bench_backgrounds, see
         before = _items(kp.extract(sk.image))
     assert len(_match(truth, before)) < len(truth)
     _assert_matched_within(sk, kp.extract(sk.image), 8.0)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(8, 4, "geometric"), (101, 35, "geometric"), (84, 13, "loose"),
+                                              (107, 44, "loose")])
+def test_benchmark_thin_pens_dashes_that_jpeg_thickened_seed_the_unmixing(bench_backgrounds, seed: int, idx: int,
+                                                                         style: str) -> None:
+    """Cases of 2.2-3.1 px pens whose mask is dashes, some of them thicker than a pen's dash
+    (JPEG smears a thin stroke's blend): only pieces enclosing at most 2.5 px² per px of
+    length seeded the growth through unmixed ink, so a shaft stayed broken (a head lost, or
+    a piece read as an arrow of its own). From 3.5 (UNMIX_MAX_DASH_WIDTH_PX) every symbol
+    is read, each keypoint within 5 px."""
+    sk = make_case(idx, Style(style), bench_backgrounds, seed)
+    truth = _items(sk.truth)
+    with mock.patch.object(kp, "UNMIX_MAX_DASH_WIDTH_PX", 2.5):
+        before = _items(kp.extract(sk.image))
+    assert not len(_match(truth, before)) == len(truth) == len(before)
+    _assert_matched_within(sk, kp.extract(sk.image), 5.0)
