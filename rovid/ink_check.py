@@ -124,15 +124,15 @@ def blend_residual(rgb: np.ndarray, comp: np.ndarray, hw: float, pts: np.ndarray
         pick = np.linspace(0, len(xs) - 1, BLEND_MAX_SAMPLES).astype(int)
         xs, ys = xs[pick], ys[pick]
     side = 2 * (int(math.ceil(hw)) + BLEND_WINDOW_PX) + 1
-    beside = (cv2.dilate(comp, np.ones((3, 3), np.uint8)) == 0).astype(np.float32)
-    count = cv2.boxFilter(beside, -1, (side, side), normalize=False)[ys, xs]
+    beside = (cv2.dilate(comp, np.ones((3, 3), np.uint8)) == 0).astype(np.uint8)
+    count = cv2.boxFilter(beside, cv2.CV_32F, (side, side), normalize=False)[ys, xs]
     ok = count >= BLEND_MIN_BESIDE
     if not ok.any():
         return 0.0
-    image = rgb.astype(np.float32)
-    total = cv2.boxFilter(image * beside[..., None], -1, (side, side), normalize=False)[ys[ok], xs[ok]]
+    ground = cv2.bitwise_and(rgb, rgb, mask=beside)
+    total = cv2.boxFilter(ground, cv2.CV_32F, (side, side), normalize=False)[ys[ok], xs[ok]]
     under = total / count[ok][:, None]
-    colour = image[ys[ok], xs[ok]]
+    colour = rgb[ys[ok], xs[ok]].astype(np.float32)
     off = np.full(len(colour), np.inf, np.float32)
     for ref in np.asarray(references, np.float32):
         line = ref[None] - under
