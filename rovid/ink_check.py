@@ -42,7 +42,8 @@ CUES = (
     "confidence",  # the symbol's own confidence
     "size",  # log of the arrow's length over a head length (max(14, 8.4 half-widths)), or of the circle's radius over that
 )
-# fitted by retrain() (see TRAIN_SEEDS); one weight per CUES entry
+# fitted by retrain() (see TRAIN_SEEDS) before the blend test (is_blended_ink) was added, so on
+# symbols it now drops too (7 of the 67 false ones); one weight per CUES entry
 COEFFICIENTS = np.array([-1.61, 1.30, 3.77, -2.27, -4.30, -5.89, -4.49, -7.83, 1.34, 5.95, 1.23])
 # a symbol less likely than this to be ink is dropped; in 4-fold cross-validation over the
 # training seeds (by 15-seed blocks) this dropped 27 of the 111 symbols that matched nothing
