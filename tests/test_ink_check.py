@@ -104,15 +104,21 @@ def test_exact_input_is_never_checked() -> None:
 OBJECT_SYMBOL_CASES = [(20, "loose", 1), (20, "loose", 16), (24, "geometric", 28), (26, "loose", 49), (27, "geometric", 28)]
 
 
-@pytest.mark.parametrize("seed,style,index", OBJECT_SYMBOL_CASES)
-def test_object_read_as_a_symbol_is_dropped(bench_backgrounds, seed: int, style: str, index: int) -> None:
-    sk = make_case(index, Style(style), bench_backgrounds, seed)
+def _assert_dropped_by(check: str, backgrounds, seed: int, style: str, index: int) -> None:
+    """A benchmark case reads an extra symbol while ink_check's `check` keeps everything, and
+    exactly its true symbols with the check."""
+    sk = make_case(index, Style(style), backgrounds, seed)
     truth = _items(sk.truth)
-    with mock.patch.object(ink_check, "is_ink", return_value=True):
+    with mock.patch.object(ink_check, check, return_value=True):
         unchecked = _items(kp.extract(sk.image))
     assert len(unchecked) > len(truth)  # the object's symbol, without the check
     checked = _items(kp.extract(sk.image))
     assert len(checked) == len(truth) == len(_match(truth, checked))
+
+
+@pytest.mark.parametrize("seed,style,index", OBJECT_SYMBOL_CASES)
+def test_object_read_as_a_symbol_is_dropped(bench_backgrounds, seed: int, style: str, index: int) -> None:
+    _assert_dropped_by("is_ink", bench_backgrounds, seed, style, index)
 
 
 # Benchmark cases where the face of a blue or green sim block (or a real object of the ink's
@@ -123,10 +129,4 @@ UNBLENDED_FACE_CASES = [(0, "loose", 28), (8, "loose", 52), (19, "loose", 16), (
 
 @pytest.mark.parametrize("seed,style,index", UNBLENDED_FACE_CASES)
 def test_face_of_an_object_of_the_inks_hue_is_dropped(bench_backgrounds, seed: int, style: str, index: int) -> None:
-    sk = make_case(index, Style(style), bench_backgrounds, seed)
-    truth = _items(sk.truth)
-    with mock.patch.object(ink_check, "is_blended_ink", return_value=True):
-        unchecked = _items(kp.extract(sk.image))
-    assert len(unchecked) > len(truth)  # the face's "arrow", without the blend test
-    checked = _items(kp.extract(sk.image))
-    assert len(checked) == len(truth) == len(_match(truth, checked))
+    _assert_dropped_by("is_blended_ink", bench_backgrounds, seed, style, index)
