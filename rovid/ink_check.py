@@ -77,16 +77,21 @@ def component_cues(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
     return np.array([hw / 7.0, contrast / 255.0, near])
 
 
-def path_cues(rgb: np.ndarray, comp: np.ndarray, dt: np.ndarray, hw: float, pts: np.ndarray,
-              references: Iterable[tuple[int, int, int]]) -> np.ndarray:
-    """The path cues (CUES[5:8]) of a symbol whose stroke runs through pts ((N, 2) x, y in
-    the crop's pixels; those off the ink are left out unless fewer than 4 are on it)."""
+def _stroke_pixels(comp: np.ndarray, pts: np.ndarray, min_on: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels (xs, ys) under points pts ((N, 2) x, y) of a crop comp, clipped to it: those
+    on the ink, where at least min_on are, else all."""
     h, w = comp.shape
     xy = np.round(pts).astype(int)
     xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
     on = comp[ys, xs] > 0
-    if np.count_nonzero(on) >= 4:
-        xs, ys = xs[on], ys[on]
+    return (xs[on], ys[on]) if np.count_nonzero(on) >= min_on else (xs, ys)
+
+
+def path_cues(rgb: np.ndarray, comp: np.ndarray, dt: np.ndarray, hw: float, pts: np.ndarray,
+              references: Iterable[tuple[int, int, int]]) -> np.ndarray:
+    """The path cues (CUES[5:8]) of a symbol whose stroke runs through pts ((N, 2) x, y in
+    the crop's pixels; those off the ink are left out unless fewer than 4 are on it)."""
+    xs, ys = _stroke_pixels(comp, pts, 4)
     pix = np.sort(rgb[ys, xs].astype(np.float32), axis=0)
     n = len(pix)
     ref = float(np.sqrt(np.min(np.sum((np.asarray(references, np.float32) - pix[n // 2]) ** 2, axis=1))))
@@ -116,11 +121,7 @@ def blend_residual(rgb: np.ndarray, comp: np.ndarray, hw: float, pts: np.ndarray
     in the crop's pixels; those off the ink left out) lie from every blend of a reference
     colour with the mean of the pixels around each that are neither the component comp nor
     its 1 px rim; 0.0 where none can be judged."""
-    h, w = comp.shape
-    xy = np.round(pts).astype(int)
-    xs, ys = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
-    on = comp[ys, xs] > 0
-    xs, ys = xs[on], ys[on]
+    xs, ys = _stroke_pixels(comp, pts, 0)
     if len(xs) > BLEND_MAX_SAMPLES:
         pick = np.linspace(0, len(xs) - 1, BLEND_MAX_SAMPLES).astype(int)
         xs, ys = xs[pick], ys[pick]
