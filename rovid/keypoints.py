@@ -2805,7 +2805,7 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
 # RGB) of that line. Over seeds 0-121, 0.38 read 11 more sketches and lost 3 against 0.45;
 # 0.41 and 0.34 did less well (6 and 11 more, 3 and 5 lost).
 UNMIX_MAX_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are thin
-UNMIX_MIN_DASH_PX = 4  # ... at least this long (px)
+UNMIX_MIN_DASH_PX = 3  # ... at least this long (px; 3 rather than 4 read one more sketch over seeds 0-121, lost none)
 UNMIX_MAX_DASH_WIDTH_PX = 3.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
 # (JPEG smears a 2-3 px pen's blend: 3.5 rather than 2.5 read 8 more sketches over seeds 0-121, lost 1)
 UNMIX_REACH_PX = 2

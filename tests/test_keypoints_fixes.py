@@ -1578,7 +1578,20 @@ def test_benchmark_thin_pens_dashes_that_jpeg_thickened_seed_the_unmixing(bench_
     is read, each keypoint within 5 px."""
     sk = make_case(idx, Style(style), bench_backgrounds, seed)
     truth = _items(sk.truth)
-    with mock.patch.object(kp, "UNMIX_MAX_DASH_WIDTH_PX", 2.5):
+    with mock.patch.object(kp, "UNMIX_MAX_DASH_WIDTH_PX", 2.5), mock.patch.object(kp, "UNMIX_MIN_DASH_PX", 4):
+        before = _items(kp.extract(sk.image))  # (3 px dashes alone also read 84/13: see below)
+    assert not len(_match(truth, before)) == len(truth) == len(before)
+    _assert_matched_within(sk, kp.extract(sk.image), 5.0)
+
+
+def test_benchmark_thin_pens_three_pixel_dashes_seed_the_unmixing(bench_backgrounds) -> None:
+    """Loose 81/56: a 2.3 px green pen over wood whose mask keeps dashes as short as 3 px;
+    only dashes of 4 px and up seeded the growth through unmixed ink, so the shaft stayed in
+    pieces, two of them read as arrows of their own and the drawn one lost. From 3 px
+    (UNMIX_MIN_DASH_PX) every symbol is read, each keypoint within 5 px."""
+    sk = make_case(56, Style.LOOSE, bench_backgrounds, 81)
+    truth = _items(sk.truth)
+    with mock.patch.object(kp, "UNMIX_MIN_DASH_PX", 4):
         before = _items(kp.extract(sk.image))
     assert not len(_match(truth, before)) == len(truth) == len(before)
     _assert_matched_within(sk, kp.extract(sk.image), 5.0)
