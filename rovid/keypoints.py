@@ -1703,6 +1703,15 @@ def _find_heads(g: Graph, comp: np.ndarray, used: set[int], on_loops: set[int],
     return heads
 
 
+# A filled head drawn with a thin pen (half-width up to this, px: pens of 3 px and less) is
+# at least 14 px long, far larger than its pen, and stays a pointed triangle; a piece that
+# thin a pen leaves rounder than a dot (DOT_ROUNDNESS) is its tail dot. Over seeds 0-121
+# this read 2 Geometric sketches more and lost none, and in 3 others an arrow read backwards
+# (its dot taken for the head) became a headless-stroke warning. 2.0 did the same; at
+# half-widths of 2.5 and more a small filled triangle can be that round (3 sketches lost).
+THIN_DOT_MAX_HW = 1.5
+
+
 def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _Head | None:
     """A filled triangle too small for its pen to leave a thick blob: its skeleton is a short
     fork (spokes to the corners) at the end of the shaft, or just the shaft's end when the
@@ -1754,12 +1763,15 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     bare = 4 * hw + 2 if solidity >= 0.85 else 5 * hw + 2
     if solidity < 0.8 or width < (bare if not forked else 2 * hw + 5):
         return None
+    roundness = _roundness(shape)
+    if roundness > DOT_ROUNDNESS and hw <= THIN_DOT_MAX_HW:
+        return None  # a thin pen's tail dot (see THIN_DOT_MAX_HW)
     score = 0.7 if forked or width >= 5 * hw + 2 else 0.5
     _, tri = cv2.minEnclosingTriangle(hull)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
-    return _Head(n, shaft, tip, score * min(1.0, solidity), _roundness(shape))
+    return _Head(n, shaft, tip, score * min(1.0, solidity), roundness)
 
 
 BARE_HEAD_MAX_TURN_DEG = 45.0  # a shaft leaving a small filled head turns less than this within 1.2 head lengths

@@ -1335,6 +1335,58 @@ def test_a_filled_head_cut_off_a_thin_shaft_is_bridged() -> None:
     assert np.hypot(*np.subtract(arrow.tail, (100, 240))) < 4.0
 
 
+@pytest.mark.parametrize("radius", [4, 5])
+def test_a_thin_pens_round_dot_is_no_filled_head(radius: int) -> None:
+    """A 2-px shaft that ends in a round dot and has no arrowhead: the dot, too small to
+    leave a thick blob, passed as a small filled head and the stroke was read as an arrow
+    pointing at it, the tail dot taken for the goal. A thin pen's filled head is a pointed
+    triangle far larger than its pen; a piece rounder than a dot is its tail dot, and the
+    stroke is reported as headless."""
+    img = _grey()
+    cv2.line(img, (100, 240), (300, 240), (0, 230, 90), 2, cv2.LINE_AA)
+    cv2.circle(img, (300, 240), radius, (0, 230, 90), -1, cv2.LINE_AA)
+    with mock.patch.object(kp, "THIN_DOT_MAX_HW", 0.0):
+        (before,) = [s for st in kp.extract(img).steps for s in st.symbols]
+    assert isinstance(before, Arrow) and before.head[0] > 295
+    with pytest.raises(ArrowWithoutHeadError):
+        kp.extract(img)
+
+
+@pytest.mark.parametrize("seed, idx", [(44, 23), (55, 19)])
+def test_benchmark_thin_pens_tail_dot_read_as_the_head(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric cases of a 2-3 px pen whose round tail dot passed as a small filled head,
+    an arrow read backwards (an extra symbol beside a missed one). Every symbol is read now,
+    each keypoint within 8 px."""
+    sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
+    truth = _items(sk.truth)
+    with mock.patch.object(kp, "THIN_DOT_MAX_HW", 0.0):
+        before = _items(kp.extract(sk.image))
+    assert not len(_match(truth, before)) == len(truth) == len(before)
+    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(48, 20, "loose"), (78, 2, "geometric")])
+def test_benchmark_arrow_read_backwards_from_its_tail_dot_is_warned_about(bench_backgrounds, seed: int, idx: int,
+                                                                          style: str) -> None:
+    """Cases whose thin pen's head is too faint to read and whose tail dot passed as a small
+    filled head: the arrow was output backwards, its goal at the drawn tail. Now no arrow
+    points there; a headless-stroke warning names the stroke instead."""
+    sk = make_case(idx, Style(style), bench_backgrounds, seed)
+    truth, ins = _items(sk.truth), kp.extract(sk.image)
+    read = {i for i, _ in _match(truth, _items(ins))}
+    (faint,) = [t for i, t in enumerate(truth) if i not in read]
+    tail = faint.points["tail"]
+
+    def heads_at_tail(ins: Instruction) -> list:
+        return [s for s in _items(ins) if s.kind == "arrow" and np.hypot(*(s.points["head"] - tail)) < 15]
+
+    with mock.patch.object(kp, "THIN_DOT_MAX_HW", 0.0):
+        assert heads_at_tail(kp.extract(sk.image))
+    assert not heads_at_tail(ins)
+    assert any(w.code == "arrow_without_head" and w.region.x0 - 15 <= tail[0] <= w.region.x1 + 15
+               and w.region.y0 - 15 <= tail[1] <= w.region.y1 + 15 for w in ins.warnings)
+
+
 def _side_triangle(img: np.ndarray) -> None:
     cv2.fillPoly(img, [np.array([(330, 262), (316, 254), (316, 270)], np.int32)], (0, 230, 90), cv2.LINE_AA)
 
