@@ -2554,6 +2554,7 @@ BRIDGE_MAX_PIECES = 3  # a gap is crossed by at most this many fragments
 BRIDGE_BLOB_COS = math.cos(math.radians(30.0))  # a stroke end points at a small solid piece it joins within this angle
 BRIDGE_BLOB_MIN_SOLIDITY = 0.8  # ... which fills this much of its convex hull
 BRIDGE_BLOB_MAX_HEADS = 1.5  # ... and is at most this many of a thin pen's head lengths long or high
+BRIDGE_BLOB_MAX_ASPECT = 2.0  # ... and at most this many times as long as wide (an arm's "1" blurred solid is longer)
 
 
 @dataclass
@@ -2655,8 +2656,9 @@ def _solid_pieces(mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: n
     BRIDGE_MAX_GAP_PX of a point of near that could be a thin pen's filled head or tail dot:
     no longer or higher than BRIDGE_BLOB_MAX_HEADS of its head lengths, at least
     BRIDGE_DOT_MIN_DT_PX thick (an arm's digit, written with the thin pen right behind a
-    tail, is not) and filling BRIDGE_BLOB_MIN_SOLIDITY of their convex hull (a same-hue
-    object's corner, less often)."""
+    tail, is not), no more than BRIDGE_BLOB_MAX_ASPECT times as long as wide (nor is a "1"
+    that JPEG and the blend thickened) and filling BRIDGE_BLOB_MIN_SOLIDITY of their convex
+    hull (a same-hue object's corner, less often)."""
     if not near:
         return []
     points = np.array(near)
@@ -2668,7 +2670,9 @@ def _solid_pieces(mask: np.ndarray, contours: Sequence[np.ndarray], hierarchy: n
                 np.all((points >= box[:2] - BRIDGE_MAX_GAP_PX) & (points <= box[:2] + box[2:] + BRIDGE_MAX_GAP_PX), axis=1)):
             continue
         crop = _contour_crop(mask, c, box, 1)
+        _, sides, _ = cv2.minAreaRect(c)
         if (cv2.countNonZero(crop) >= BRIDGE_BLOB_MIN_SOLIDITY * max(cv2.contourArea(cv2.convexHull(c)), 1.0)
+                and max(sides) <= BRIDGE_BLOB_MAX_ASPECT * max(min(sides), 1.0)
                 and float(cv2.distanceTransform(crop, cv2.DIST_L2, 3).max()) >= BRIDGE_DOT_MIN_DT_PX):
             out.append(c.reshape(-1, 2) + 0.5)
     return out

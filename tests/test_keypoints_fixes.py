@@ -1387,6 +1387,27 @@ def test_benchmark_arrow_read_backwards_from_its_tail_dot_is_warned_about(bench_
                and w.region.y0 - 15 <= tail[1] <= w.region.y1 + 15 for w in ins.warnings)
 
 
+def test_benchmark_arm_digit_bridged_onto_a_tail_is_no_head(bench_backgrounds) -> None:
+    """Loose 25/17: a thin pink arrow whose faint head is cut off its shaft, and the arm's
+    "1" written behind its tail, blurred into a solid piece. The "1" was bridged onto the
+    tail as a filled head, and the stroke read as an arrow pointing back at its own digit.
+    A solid piece over twice as long as wide is no filled head or tail dot: the stroke is
+    now reported as headless, and no arrow points at the digit."""
+    sk = make_case(17, Style.LOOSE, bench_backgrounds, 25)
+    (arrow,) = [s for s in _items(sk.truth) if s.kind == "arrow"]
+    tail = arrow.points["tail"]
+
+    def heads_near_tail(ins: Instruction) -> list:
+        return [s for s in _items(ins) if s.kind == "arrow" and np.hypot(*(s.points["head"] - tail)) < 30]
+
+    with mock.patch.object(kp, "BRIDGE_BLOB_MAX_ASPECT", 10.0):
+        assert heads_near_tail(kp.extract(sk.image))
+    ins = kp.extract(sk.image)
+    assert not heads_near_tail(ins)
+    assert any(w.code == "arrow_without_head" and w.region.x0 - 5 <= tail[0] <= w.region.x1 + 5
+               and w.region.y0 - 5 <= tail[1] <= w.region.y1 + 5 for w in ins.warnings)
+
+
 def _side_triangle(img: np.ndarray) -> None:
     cv2.fillPoly(img, [np.array([(330, 262), (316, 254), (316, 270)], np.int32)], (0, 230, 90), cv2.LINE_AA)
 
