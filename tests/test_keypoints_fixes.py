@@ -419,6 +419,16 @@ def _assert_matched_within(sk: SynthSketch, ins: Instruction, px: float) -> None
             assert np.hypot(*(p.points[key] - t.points[key])) < px
 
 
+def _assert_read_only_now(sk: SynthSketch, before: dict[str, float], px: float) -> None:
+    """With the keypoint constants set as in before, sk is not read exactly (a symbol missed
+    or extra); with the code as it is, every symbol is (see _assert_matched_within, px)."""
+    truth = _items(sk.truth)
+    with mock.patch.multiple(kp, **before):
+        read = _items(kp.extract(sk.image))
+    assert not len(_match(truth, read)) == len(truth) == len(read)
+    _assert_matched_within(sk, kp.extract(sk.image), px)
+
+
 # Benchmark cases (default backgrounds, sim renders among them) that failed before:
 # - a saturated blue block in a sim render whose skeleton, with a leg or a corner as a small
 #   "filled head", read as an arrow: its shaft ran through ink far wider than the pen;
@@ -1357,12 +1367,23 @@ def test_benchmark_thin_pens_tail_dot_read_as_the_head(bench_backgrounds, seed: 
     """Geometric cases of a 2-3 px pen whose round tail dot passed as a small filled head,
     an arrow read backwards (an extra symbol beside a missed one). Every symbol is read now,
     each keypoint within 8 px."""
-    sk = make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed)
-    truth = _items(sk.truth)
-    with mock.patch.object(kp, "THIN_DOT_MAX_HW", 0.0):
-        before = _items(kp.extract(sk.image))
-    assert not len(_match(truth, before)) == len(truth) == len(before)
-    _assert_matched_within(sk, kp.extract(sk.image), 8.0)
+    _assert_read_only_now(make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed), {"THIN_DOT_MAX_HW": 0.0}, 8.0)
+
+
+def _assert_backwards_arrow_now_warned(sk: SynthSketch, tail: np.ndarray, before: tuple[str, float],
+                                       near_px: float, margin_px: float) -> None:
+    """With the keypoint constant before[0] set to before[1], an arrow's head lies within
+    near_px of the drawn tail (an arrow read backwards); with the code as it is, none does and
+    an arrow_without_head warning's region, widened by margin_px, covers the tail."""
+    def heads_at_tail(ins: Instruction) -> list:
+        return [s for s in _items(ins) if s.kind == "arrow" and np.hypot(*(s.points["head"] - tail)) < near_px]
+
+    with mock.patch.object(kp, *before):
+        assert heads_at_tail(kp.extract(sk.image))
+    ins = kp.extract(sk.image)
+    assert not heads_at_tail(ins)
+    assert any(w.code == "arrow_without_head" and w.region.x0 - margin_px <= tail[0] <= w.region.x1 + margin_px
+               and w.region.y0 - margin_px <= tail[1] <= w.region.y1 + margin_px for w in ins.warnings)
 
 
 @pytest.mark.parametrize("seed, idx, style", [(48, 20, "loose"), (78, 2, "geometric")])
@@ -1375,16 +1396,7 @@ def test_benchmark_arrow_read_backwards_from_its_tail_dot_is_warned_about(bench_
     truth, ins = _items(sk.truth), kp.extract(sk.image)
     read = {i for i, _ in _match(truth, _items(ins))}
     (faint,) = [t for i, t in enumerate(truth) if i not in read]
-    tail = faint.points["tail"]
-
-    def heads_at_tail(ins: Instruction) -> list:
-        return [s for s in _items(ins) if s.kind == "arrow" and np.hypot(*(s.points["head"] - tail)) < 15]
-
-    with mock.patch.object(kp, "THIN_DOT_MAX_HW", 0.0):
-        assert heads_at_tail(kp.extract(sk.image))
-    assert not heads_at_tail(ins)
-    assert any(w.code == "arrow_without_head" and w.region.x0 - 15 <= tail[0] <= w.region.x1 + 15
-               and w.region.y0 - 15 <= tail[1] <= w.region.y1 + 15 for w in ins.warnings)
+    _assert_backwards_arrow_now_warned(sk, faint.points["tail"], ("THIN_DOT_MAX_HW", 0.0), 15.0, 15.0)
 
 
 def test_benchmark_arm_digit_bridged_onto_a_tail_is_no_head(bench_backgrounds) -> None:
@@ -1395,17 +1407,7 @@ def test_benchmark_arm_digit_bridged_onto_a_tail_is_no_head(bench_backgrounds) -
     now reported as headless, and no arrow points at the digit."""
     sk = make_case(17, Style.LOOSE, bench_backgrounds, 25)
     (arrow,) = [s for s in _items(sk.truth) if s.kind == "arrow"]
-    tail = arrow.points["tail"]
-
-    def heads_near_tail(ins: Instruction) -> list:
-        return [s for s in _items(ins) if s.kind == "arrow" and np.hypot(*(s.points["head"] - tail)) < 30]
-
-    with mock.patch.object(kp, "BRIDGE_BLOB_MAX_ASPECT", 10.0):
-        assert heads_near_tail(kp.extract(sk.image))
-    ins = kp.extract(sk.image)
-    assert not heads_near_tail(ins)
-    assert any(w.code == "arrow_without_head" and w.region.x0 - 5 <= tail[0] <= w.region.x1 + 5
-               and w.region.y0 - 5 <= tail[1] <= w.region.y1 + 5 for w in ins.warnings)
+    _assert_backwards_arrow_now_warned(sk, arrow.points["tail"], ("BRIDGE_BLOB_MAX_ASPECT", 10.0), 30.0, 5.0)
 
 
 def _side_triangle(img: np.ndarray) -> None:
@@ -1649,12 +1651,9 @@ def test_benchmark_thin_pens_dashes_that_jpeg_thickened_seed_the_unmixing(bench_
     length seeded the growth through unmixed ink, so a shaft stayed broken (a head lost, or
     a piece read as an arrow of its own). From 3.5 (UNMIX_MAX_DASH_WIDTH_PX) every symbol
     is read, each keypoint within 5 px."""
-    sk = make_case(idx, Style(style), bench_backgrounds, seed)
-    truth = _items(sk.truth)
-    with mock.patch.object(kp, "UNMIX_MAX_DASH_WIDTH_PX", 2.5), mock.patch.object(kp, "UNMIX_MIN_DASH_PX", 4):
-        before = _items(kp.extract(sk.image))  # (3 px dashes alone also read 84/13: see below)
-    assert not len(_match(truth, before)) == len(truth) == len(before)
-    _assert_matched_within(sk, kp.extract(sk.image), 5.0)
+    # (3 px dashes alone also read 84/13: see below)
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
+                          {"UNMIX_MAX_DASH_WIDTH_PX": 2.5, "UNMIX_MIN_DASH_PX": 4}, 5.0)
 
 
 def test_benchmark_thin_pens_three_pixel_dashes_seed_the_unmixing(bench_backgrounds) -> None:
@@ -1662,9 +1661,4 @@ def test_benchmark_thin_pens_three_pixel_dashes_seed_the_unmixing(bench_backgrou
     only dashes of 4 px and up seeded the growth through unmixed ink, so the shaft stayed in
     pieces, two of them read as arrows of their own and the drawn one lost. From 3 px
     (UNMIX_MIN_DASH_PX) every symbol is read, each keypoint within 5 px."""
-    sk = make_case(56, Style.LOOSE, bench_backgrounds, 81)
-    truth = _items(sk.truth)
-    with mock.patch.object(kp, "UNMIX_MIN_DASH_PX", 4):
-        before = _items(kp.extract(sk.image))
-    assert not len(_match(truth, before)) == len(truth) == len(before)
-    _assert_matched_within(sk, kp.extract(sk.image), 5.0)
+    _assert_read_only_now(make_case(56, Style.LOOSE, bench_backgrounds, 81), {"UNMIX_MIN_DASH_PX": 4}, 5.0)
