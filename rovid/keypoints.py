@@ -653,11 +653,20 @@ def _blob_regions(comp: np.ndarray, dt: np.ndarray, hw: float) -> list[np.ndarra
     return [labels == i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 12]
 
 
+EDGE_RIDGE_MAX_DT = 1.25  # ridge points this near the ink's edge (px) are a 2 px pen's centre line ...
+EDGE_RIDGE_MIN_PX = 6  # ... when there are at least this many (a 3 px stretch of it); fewer are corners
+
+
 def stroke_half_width(comp: np.ndarray, dt: np.ndarray) -> float:
     """Typical half-width (px) of the strokes in a component: the commonest ridge height of its
     distance transform (heads, dots and objects spread out, shafts pile up), less the half
-    pixel by which the transform overshoots the ink's edge."""
+    pixel by which the transform overshoots the ink's edge. The sharp corners of a filled
+    head are ridge points at the edge too, and a short arrow's shaft has only a few ridge
+    points of its own: a handful at the edge are left out."""
     ridge = (dt >= cv2.dilate(dt, np.ones((3, 3), np.uint8))) & (comp > 0)
+    edge = ridge & (dt <= EDGE_RIDGE_MAX_DT)
+    if cv2.countNonZero(edge.view(np.uint8)) < EDGE_RIDGE_MIN_PX:
+        ridge &= ~edge
     vals = dt[ridge]
     if len(vals) == 0:
         return 1.0

@@ -1662,3 +1662,47 @@ def test_benchmark_thin_pens_three_pixel_dashes_seed_the_unmixing(bench_backgrou
     pieces, two of them read as arrows of their own and the drawn one lost. From 3 px
     (UNMIX_MIN_DASH_PX) every symbol is read, each keypoint within 5 px."""
     _assert_read_only_now(make_case(56, Style.LOOSE, bench_backgrounds, 81), {"UNMIX_MIN_DASH_PX": 4}, 5.0)
+
+
+def _short_thick_arrow(shaft_px: float, angle_deg: float) -> np.ndarray:
+    """A 0/1 mask: a 9 px shaft shaft_px long from a tail dot (radius 8) into a filled head
+    45 px long and 50 px wide, pointing angle_deg above the +x axis."""
+    m = np.zeros((140, 140), np.uint8)
+    a = math.radians(angle_deg)
+    d = np.array([math.cos(a), -math.sin(a)])
+    n = np.array([-d[1], d[0]])
+    tail = np.array([30.0, 100.0])
+    base = tail + d * shaft_px
+    cv2.line(m, tuple(np.round(tail).astype(int)), tuple(np.round(base).astype(int)), 1, 9)
+    cv2.circle(m, tuple(np.round(tail).astype(int)), 8, 1, -1)
+    cv2.fillPoly(m, [np.round(np.array([base + d * 45, base + n * 25, base - n * 25])).astype(np.int32)], 1)
+    return m
+
+
+@pytest.mark.parametrize("angle", [30.0, 60.0])
+def test_a_short_arrows_pen_width_is_not_taken_from_its_heads_corners(angle: float) -> None:
+    """A 9 px pen's 15 px shaft between a tail dot and a big filled head has as few ridge
+    points of its own as the head's three sharp corners, which sit at the ink's edge: the
+    corners made the pen 2 px wide. A handful of ridge points at the edge (under
+    EDGE_RIDGE_MIN_PX) no longer count."""
+    m = _short_thick_arrow(15.0, angle)
+    dt = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+    with mock.patch.object(kp, "EDGE_RIDGE_MIN_PX", 0):
+        assert kp.stroke_half_width(m, dt) == 1.0
+    assert 4.0 <= kp.stroke_half_width(m, dt) <= 5.5
+
+
+def test_a_thin_pens_pen_width_still_comes_from_its_edge_ridge() -> None:
+    """A 2 px stroke's whole ridge lies at the edge: it still sets the width, next to a dot."""
+    m = np.zeros((60, 80), np.uint8)
+    m[30:32, 10:50] = 1
+    cv2.circle(m, (55, 31), 6, 1, -1)
+    assert kp.stroke_half_width(m, cv2.distanceTransform(m, cv2.DIST_L2, 5)) == 1.0
+
+
+@pytest.mark.parametrize("seed, idx", [(48, 1), (98, 29)])
+def test_benchmark_short_arrow_with_a_big_filled_head(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric 48/1 (a short blue arrow with a tail dot) and 98/29: the pen width was
+    taken from the filled head's corners, and the arrow was lost without a warning. Every
+    symbol is read now, each keypoint within 8 px."""
+    _assert_read_only_now(make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed), {"EDGE_RIDGE_MIN_PX": 0}, 8.0)
