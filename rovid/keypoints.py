@@ -2973,7 +2973,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     small: list[tuple[Region, np.ndarray]] = []
     warnings: list[KeypointWarning] = []
     found = None  # the mask's contours, while they are known (see ink_components)
-    shortest: dict[int, float] = {}  # per arrow (by id), the least length of a drawn one (raster input)
+    pens: dict[int, float] = {}  # per arrow (by id), its component's pen half-width (raster input)
     cues: dict[int, np.ndarray] = {}  # per arrow (by id) and circle (by index), ink_check's cues (raster input)
     if rgb is not None:
         found = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
@@ -3004,17 +3004,18 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
             cues.update(_symbol_cues(parts, len(circles)))
         arrows += parts.arrows
         if rgb is not None:
-            shortest.update({id(a): _head_length(parts.half_width) for a, _ in parts.arrows})
+            pens.update({id(a): parts.half_width for a, _ in parts.arrows})
         circles += parts.circles
         warnings += parts.warnings
         warnings += _headless_warnings(parts, entry, config)
     symbols = _attach_rotations(arrows, circles)
-    if shortest:
+    if pens:
         # a free arrow (not a circle's rotation) shorter than an arrowhead of its pen is the
         # corner of a same-hue object (a block's face), not a drawn arrow: heads are about
         # max(14, 8.4 half-widths) long, and a hand's shaft is longer still
-        length = {id(a): float(np.hypot(*np.diff(path, axis=0).T).sum()) for a, path in arrows}
-        symbols = [sym for sym in symbols if not isinstance(sym, Arrow) or length[id(sym)] >= shortest[id(sym)]]
+        length = {id(a): _drawn_length(path, mask, pens[id(a)]) for a, path in arrows}
+        symbols = [sym for sym in symbols
+                   if not isinstance(sym, Arrow) or length[id(sym)] >= _head_length(pens[id(sym)])]
     if cues:
         keys = [id(sym) if isinstance(sym, Arrow) else k for k, sym in enumerate(symbols)]  # circles come first
         symbols = [sym for sym, key in zip(symbols, keys) if key not in cues or ink_check.is_ink(cues[key])]
@@ -3022,6 +3023,16 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]
     return symbols, warnings
+
+
+def _drawn_length(path: np.ndarray, mask: np.ndarray, hw: float) -> float:
+    """The length (px) of the ink an arrow covers: its path (tail to tip, image px) and the
+    ink of the colour's mask straight on beyond the tip, up to two half-widths hw. An open
+    V's tip is read at its skeleton's corner, about half a pen inside the ink; a filled
+    head's tip is its triangle's corner."""
+    along = float(np.hypot(*np.diff(path, axis=0).T).sum())
+    way = -_direction_at(path[::-1], 0.0, max(3.0, 2 * hw))
+    return along + march_to_edge(mask, path[-1], way, 2 * hw)
 
 
 # A thin circle drawn across a background whose blend with the ink leaves the ink's hue

@@ -9,6 +9,7 @@ bridge; short wide V's with a barb drawn back along the shaft, or folded onto it
 
 from __future__ import annotations
 
+from typing import Any
 from unittest import mock
 
 import math
@@ -419,12 +420,16 @@ def _assert_matched_within(sk: SynthSketch, ins: Instruction, px: float) -> None
             assert np.hypot(*(p.points[key] - t.points[key])) < px
 
 
-def _assert_read_only_now(sk: SynthSketch, before: dict[str, float], px: float) -> None:
-    """With the keypoint constants set as in before, sk is not read exactly (a symbol missed
-    or extra); with the code as it is, every symbol is (see _assert_matched_within, px)."""
+def _assert_read_only_now(sk: SynthSketch, before: dict[str, Any], px: float) -> None:
+    """With the keypoint module's constants (or functions) set as in before, sk is not read
+    exactly (a symbol missed or extra, or nothing read); with the code as it is, every symbol
+    is (see _assert_matched_within, px)."""
     truth = _items(sk.truth)
     with mock.patch.multiple(kp, **before):
-        read = _items(kp.extract(sk.image))
+        try:
+            read = _items(kp.extract(sk.image))
+        except KeypointError:  # nothing read at all
+            read = []
     assert not len(_match(truth, read)) == len(truth) == len(read)
     _assert_matched_within(sk, kp.extract(sk.image), px)
 
@@ -1706,3 +1711,27 @@ def test_benchmark_short_arrow_with_a_big_filled_head(bench_backgrounds, seed: i
     taken from the filled head's corners, and the arrow was lost without a warning. Every
     symbol is read now, each keypoint within 8 px."""
     _assert_read_only_now(make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed), {"EDGE_RIDGE_MIN_PX": 0}, 8.0)
+
+
+def test_drawn_length_counts_the_ink_beyond_an_open_vs_tip() -> None:
+    """An open V's tip is read at its skeleton's corner, half a pen inside the ink: the
+    arrow's drawn length takes in the ink straight on beyond it (up to two half-widths).
+    A tip at the ink's end gains (almost) nothing."""
+    mask = np.zeros((100, 140), np.uint8)
+    mask[43:58, 20:101] = 1  # a 15 px stroke, cut square at x = 100
+    inside = kp._drawn_length(np.array([[20.0, 50.0], [60.0, 50.0], [93.0, 50.0]]), mask, 7.5)
+    assert 73.0 + 7.0 <= inside <= 73.0 + 8.0
+    at_end = kp._drawn_length(np.array([[20.0, 50.0], [100.0, 50.0]]), mask, 7.5)
+    assert 80.0 <= at_end <= 81.0
+
+
+@pytest.mark.parametrize("seed, idx, style", [(4, 47, "loose"), (25, 41, "loose"), (52, 3, "loose"),
+                                              (83, 53, "loose"), (7, 43, "geometric")])
+def test_benchmark_short_wide_pen_arrow_is_not_taken_for_an_objects_corner(bench_backgrounds, seed: int, idx: int,
+                                                                          style: str) -> None:
+    """Short arrows of wide pens (read 7.5-9.5 px half-widths): measured tail to tip, each
+    fell a few px short of its pen's arrowhead length and was dropped as a same-hue
+    object's corner, silently. Counting the ink beyond an open V's tip (_drawn_length),
+    every symbol is read, each keypoint within 12 px."""
+    along = lambda path, mask, hw: float(np.hypot(*np.diff(path, axis=0).T).sum())  # noqa: E731
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"_drawn_length": along}, 12.0)
