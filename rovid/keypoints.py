@@ -1323,6 +1323,8 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         return parts  # the rim or shadow of a dull object of the ink's hue
     if rgb is not None and others is not None and _is_fringe(comp, others, rgb, config.palette, entry):
         return parts  # another colour's ink blended with a background of this hue
+    if rgb is not None and others is not None and hw <= SLIVER_MAX_HW and _is_face_sliver(comp, others, rgb):
+        return parts  # what another colour's stroke left visible of a bright face of an object of this hue
     if rgb is not None and hw <= EDGE_BLEND_MAX_HW and _is_edge_blend(comp, rgb):
         return parts  # the anti-aliased edge between two background colours (red on white reads pink)
     parts = _parse_strokes(comp, dt, hw, offset, config)
@@ -2542,6 +2544,34 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
     centres = dt >= stroke_half_width(comp, dt)  # the least blended pixels
     seen = palette.classify_rgb(tuple(int(c) for c in np.median(rgb[centres], axis=0)))
     return seen is not None and seen.name != own.name
+
+
+SLIVER_MAX_HW = 1.0  # a mark this thin (half-width, px) ...
+SLIVER_MIN_HUG = 0.3  # ... lying along another colour's ink over this share of its pixels ...
+SLIVER_RING_PX = 3  # ... whose surroundings this far out (px, off all ink) ...
+SLIVER_MAX_HUE_DEG = 20.0  # ... are of its own hue (within this many degrees), darker ...
+SLIVER_MIN_SATURATION = 0.6  # ... and this saturated (HSV): an object's faces (a dark neutral one reads bluish)
+
+
+def _is_face_sliver(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bool:
+    """Whether a thin mark is the strip of a same-hue object's bright face (a sim block's top)
+    that another colour's stroke across the object leaves: it lies along that ink for a good
+    share of its pixels, and beyond it lie the object's darker, saturated faces of its own
+    hue. A thin stroke of ink is surrounded by whatever it was drawn over. comp, others (the
+    other colours' masks) and rgb are the same crop."""
+    k = 2 * FRINGE_REACH_PX + 1
+    n = cv2.countNonZero(comp)
+    if n == 0 or cv2.countNonZero(comp & cv2.dilate(others, np.ones((k, k), np.uint8))) < SLIVER_MIN_HUG * n:
+        return False
+    r = 2 * SLIVER_RING_PX + 1
+    ring = (cv2.dilate(comp, np.ones((r, r), np.uint8)) > 0) & (comp == 0) & (others == 0)
+    if not ring.any():
+        return False
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV).astype(np.float64)  # hue in 2-degree steps
+    mark, around = np.median(hsv[comp > 0], axis=0), np.median(hsv[ring], axis=0)
+    turn = abs(mark[0] - around[0]) * 2.0
+    return (min(turn, 360.0 - turn) <= SLIVER_MAX_HUE_DEG and around[2] < mark[2] - OBJECT_DARKER_LEVELS
+            and around[1] >= 255.0 * SLIVER_MIN_SATURATION)
 
 
 # A thin pen's stroke in a JPEG frame breaks where its blend with the background leaves the

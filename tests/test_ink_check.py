@@ -106,13 +106,16 @@ OBJECT_SYMBOL_CASES = [(20, "loose", 1), (20, "loose", 16), (24, "geometric", 28
 
 def _assert_dropped_by(check: str, backgrounds, seed: int, style: str, index: int) -> None:
     """A benchmark case reads an extra symbol while ink_check's `check` keeps everything, and
-    exactly its true symbols with the check."""
+    exactly its true symbols with the check. (The keypoint module's own test for a block's
+    face strip left beside another colour's stroke, which catches some of these first, is
+    off: this is ink_check's test.)"""
     sk = make_case(index, Style(style), backgrounds, seed)
     truth = _items(sk.truth)
-    with mock.patch.object(ink_check, check, return_value=True):
-        unchecked = _items(kp.extract(sk.image))
-    assert len(unchecked) > len(truth)  # the object's symbol, without the check
-    checked = _items(kp.extract(sk.image))
+    with mock.patch.object(kp, "_is_face_sliver", return_value=False):
+        with mock.patch.object(ink_check, check, return_value=True):
+            unchecked = _items(kp.extract(sk.image))
+        assert len(unchecked) > len(truth)  # the object's symbol, without the check
+        checked = _items(kp.extract(sk.image))
     assert len(checked) == len(truth) == len(_match(truth, checked))
 
 

@@ -1735,3 +1735,41 @@ def test_benchmark_short_wide_pen_arrow_is_not_taken_for_an_objects_corner(bench
     every symbol is read, each keypoint within 12 px."""
     along = lambda path, mask, hw: float(np.hypot(*np.diff(path, axis=0).T).sum())  # noqa: E731
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"_drawn_length": along}, 12.0)
+
+
+def _sliver_scene(beyond: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A crop of wood with a block of colour `beyond` whose top edge is a 3 px bright blue
+    strip, a green stroke lying along the strip: (rgb, the strip's mask, the green mask)."""
+    rgb = np.full((60, 90, 3), (170, 120, 80), np.uint8)
+    rgb[20:50, 10:80] = beyond
+    rgb[20:23, 10:80] = (40, 80, 200)
+    rgb[12:20, 5:85] = (0, 230, 90)
+    strip, green = np.zeros((60, 90), np.uint8), np.zeros((60, 90), np.uint8)
+    strip[20:23, 10:80] = 1
+    green[12:20, 5:85] = 1
+    return rgb, strip, green
+
+
+def test_a_same_hue_objects_bright_face_left_beside_a_stroke_is_no_ink() -> None:
+    """A thin blue strip between a green stroke and a deep blue block's darker face is what
+    the stroke left of the block's bright top. Beside wood, or a dark grey object (whose
+    blend reads a dull blue), the same strip is a thin blue stroke."""
+    rgb, strip, green = _sliver_scene((20, 40, 130))
+    assert kp._is_face_sliver(strip, green, rgb)
+    for beyond in ((170, 120, 80), (60, 64, 80)):
+        rgb, strip, green = _sliver_scene(beyond)
+        assert not kp._is_face_sliver(strip, green, rgb)
+    rgb, strip, green = _sliver_scene((20, 40, 130))
+    assert not kp._is_face_sliver(strip, np.zeros_like(green), rgb)  # no other ink along it
+
+
+@pytest.mark.parametrize("seed, idx, style", [(14, 34, "geometric"), (55, 10, "geometric"), (90, 49, "geometric"),
+                                              (80, 16, "loose")])
+def test_benchmark_blue_blocks_top_beside_a_green_stroke_is_no_arrow(bench_backgrounds, seed: int, idx: int,
+                                                                     style: str) -> None:
+    """A green stroke across a sim render's blue block leaves a thin strip of the block's
+    bright top face in the blue mask, which read as an extra blue arrow (a step 2 nobody
+    drew). It is dropped as a face sliver now; every symbol is read, each keypoint within
+    10 px."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
+                          {"_is_face_sliver": lambda comp, others, rgb: False}, 10.0)
