@@ -3055,14 +3055,18 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     return symbols, warnings
 
 
+TIP_INK_REACH_HALF_WIDTHS = 2.0  # the ink beyond an arrow's tip counted in its drawn length, in pen half-widths
+
+
 def _drawn_length(path: np.ndarray, mask: np.ndarray, hw: float) -> float:
     """The length (px) of the ink an arrow covers: its path (tail to tip, image px) and the
-    ink of the colour's mask straight on beyond the tip, up to two half-widths hw. An open
-    V's tip is read at its skeleton's corner, about half a pen inside the ink; a filled
-    head's tip is its triangle's corner."""
+    ink of the colour's mask straight on beyond the tip, up to TIP_INK_REACH_HALF_WIDTHS
+    half-widths hw. An open V's tip is read at its skeleton's corner, about half a pen
+    inside the ink; a filled head's tip is its triangle's corner."""
     along = float(np.hypot(*np.diff(path, axis=0).T).sum())
-    way = -_direction_at(path[::-1], 0.0, max(3.0, 2 * hw))
-    return along + march_to_edge(mask, path[-1], way, 2 * hw)
+    reach = TIP_INK_REACH_HALF_WIDTHS * hw
+    way = -_direction_at(path[::-1], 0.0, max(3.0, reach))
+    return along + march_to_edge(mask, path[-1], way, reach)
 
 
 # A thin circle drawn across a background whose blend with the ink leaves the ink's hue
