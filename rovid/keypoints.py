@@ -2526,14 +2526,10 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
     of this colour's hue (a green ring's rim over a dark blue object, or a thin green stroke
     over a pale blue one, reads as cyan), not a stroke of its own. comp, others (the other
     colours' masks) and rgb are the same crop."""
-    if not cv2.countNonZero(others):
+    if not cv2.countNonZero(others) or not _lies_beside(comp, others, FRINGE_MIN_FRACTION):
         return False
     k = 2 * FRINGE_REACH_PX + 1
-    kernel = np.ones((k, k), np.uint8)
-    n = cv2.countNonZero(comp)
-    if n == 0 or cv2.countNonZero(comp & cv2.dilate(others, kernel)) < FRINGE_MIN_FRACTION * n:
-        return False
-    hugged = (others & cv2.dilate(comp, kernel)) > 0
+    hugged = (others & cv2.dilate(comp, np.ones((k, k), np.uint8))) > 0
     pix = rgb.astype(np.int16)
     chroma = pix.max(axis=2) - pix.min(axis=2)
     if float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN:
@@ -2544,6 +2540,14 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
     centres = dt >= stroke_half_width(comp, dt)  # the least blended pixels
     seen = palette.classify_rgb(tuple(int(c) for c in np.median(rgb[centres], axis=0)))
     return seen is not None and seen.name != own.name
+
+
+def _lies_beside(comp: np.ndarray, others: np.ndarray, share: float) -> bool:
+    """Whether at least this share of a mark's pixels lie within FRINGE_REACH_PX of other
+    ink (comp and others: 0/1 masks of the same crop)."""
+    k = 2 * FRINGE_REACH_PX + 1
+    n = cv2.countNonZero(comp)
+    return n > 0 and cv2.countNonZero(comp & cv2.dilate(others, np.ones((k, k), np.uint8))) >= share * n
 
 
 SLIVER_MAX_HW = 1.0  # a mark this thin (half-width, px) ...
@@ -2559,9 +2563,7 @@ def _is_face_sliver(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray) -> bo
     share of its pixels, and beyond it lie the object's darker, saturated faces of its own
     hue. A thin stroke of ink is surrounded by whatever it was drawn over. comp, others (the
     other colours' masks) and rgb are the same crop."""
-    k = 2 * FRINGE_REACH_PX + 1
-    n = cv2.countNonZero(comp)
-    if n == 0 or cv2.countNonZero(comp & cv2.dilate(others, np.ones((k, k), np.uint8))) < SLIVER_MIN_HUG * n:
+    if not _lies_beside(comp, others, SLIVER_MIN_HUG):
         return False
     r = 2 * SLIVER_RING_PX + 1
     ring = (cv2.dilate(comp, np.ones((r, r), np.uint8)) > 0) & (comp == 0) & (others == 0)
