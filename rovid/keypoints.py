@@ -734,7 +734,11 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     the object's own edges, from the component's most vivid tenth) and is duller, every
     pixel goes to the nearer of the two colours and the ink's are kept, unless most of what
     that takes away lies away from the thick parts (OBJECT_MAX_FAR_FRACTION); otherwise the
-    component is returned as it is. max_half_width caps hw: a big object swamps its estimate.
+    component is returned as it is. Where some thick parts are of the ink's colour (a filled
+    head beside a block the tail touches: see _ink_coloured_cores), the object's colour is
+    that of the others, and a pixel nearer the colour of those parts is ink too: the blend
+    of a thin shaft may lie nearer the object than the head does. max_half_width caps hw: a
+    big object swamps its estimate.
     """
     hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
     rho = max(3.0, 2.0 * hw + 1.5)
@@ -764,8 +768,15 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
             ink = np.median(bright, axis=0).astype(np.float32)
     if not _apart(obj, ink):
         return comp
+    inks = [ink]
+    own = _ink_coloured_cores(core, rgb, ink)
+    if own is not None:  # a filled head or a dot beside the object: the object is the rest
+        obj = np.median(rgb[(core > 0) & (own == 0)], axis=0).astype(np.float32)
+        inks.append(np.median(rgb[own > 0], axis=0).astype(np.float32))
+        near_core = _dilate_near(core & (1 - own), k)
     pix = [rgb[..., c].astype(np.float32) for c in range(3)]
-    closer = sum((p - i) ** 2 for p, i in zip(pix, ink)) < sum((p - o) ** 2 for p, o in zip(pix, obj))
+    to_obj = sum((p - o) ** 2 for p, o in zip(pix, obj))
+    closer = functools.reduce(np.logical_or, [sum((p - i) ** 2 for p, i in zip(pix, c)) < to_obj for c in inks])
     kept = (comp & closer).astype(np.uint8)
     removed = (comp > 0) & (kept == 0)
     if np.count_nonzero(removed & (near_core == 0)) > OBJECT_MAX_FAR_FRACTION * np.count_nonzero(removed):
@@ -774,6 +785,18 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
         # a blue block), and a tail ring's blob the "object"
         return comp
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
+
+
+def _ink_coloured_cores(core: np.ndarray, rgb: np.ndarray, ink: np.ndarray) -> np.ndarray | None:
+    """Of a component's thick parts (core, 0/1), those of the ink's own colour (not _apart
+    from ink, RGB): a 0/1 mask of them when some others are an object's, else None."""
+    n, labels = cv2.connectedComponents(core, connectivity=8)
+    if n <= 2:
+        return None
+    own = [k for k in range(1, n) if not _apart(np.median(rgb[labels == k], axis=0).astype(np.float32), ink)]
+    if not own or len(own) == n - 1:
+        return None
+    return np.isin(labels, own).astype(np.uint8)
 
 
 SPECKLE_MIN_HW = 1.5  # pens at least this wide (half-width, px) have stroke centres of (near) pure ink

@@ -1773,3 +1773,41 @@ def test_benchmark_blue_blocks_top_beside_a_green_stroke_is_no_arrow(bench_backg
     10 px."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
                           {"_is_face_sliver": lambda comp, others, rgb: False}, 10.0)
+
+
+def _head_beside_block() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A crop of wood with a dark green block, a 3 px green shaft blended with the wood
+    leaving it and a bright green filled head at the shaft's end: (rgb, the component's
+    0/1 mask, the head's mask, the block's mask)."""
+    rgb = np.full((70, 120, 3), (190, 130, 80), np.uint8)
+    block, head, shaft = (np.zeros((70, 120), np.uint8) for _ in range(3))
+    block[10:40, 8:38] = 1
+    cv2.line(shaft, (37, 25), (95, 45), 1, 3)
+    cv2.fillPoly(head, [np.array([[112, 52], [88, 56], [100, 34]], np.int32)], 1)
+    shaft &= 1 - head
+    rgb[block > 0], rgb[shaft > 0], rgb[head > 0] = (40, 120, 60), (120, 180, 110), (0, 230, 90)
+    return rgb, block | shaft | head, head, block
+
+
+def test_a_filled_head_of_the_inks_colour_is_kept_when_a_same_hue_block_is_split_off() -> None:
+    """The object's colour came from all the thick parts, block and head alike; the bright
+    head lay nearer that than the thin shaft's blend and went with the block. Now the head's
+    own colour counts as ink: it stays, and the block still goes."""
+    rgb, comp, head, block = _head_beside_block()
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 3)
+    assert kp._ink_coloured_cores((dt > 4.5).astype(np.uint8), rgb, np.array([120.0, 180.0, 110.0])) is not None
+    with mock.patch.object(kp, "_ink_coloured_cores", lambda core, rgb, ink: None):
+        before = kp.separate_objects_by_colour(comp, rgb, dt, 1.5)
+    assert np.count_nonzero(before & head) < 0.5 * np.count_nonzero(head)
+    kept = kp.separate_objects_by_colour(comp, rgb, dt, 1.5)
+    assert np.count_nonzero(kept & head) > 0.8 * np.count_nonzero(head)  # less the corners the opening trims
+    assert np.count_nonzero(kept & block) < 0.1 * np.count_nonzero(block)
+
+
+@pytest.mark.parametrize("seed, idx", [(74, 28), (90, 40), (121, 7)])
+def test_benchmark_green_arrow_from_a_green_block_keeps_its_head(bench_backgrounds, seed: int, idx: int) -> None:
+    """Green arrows whose tail or shaft touches a green sim block: splitting the block off
+    took the filled head with it, and the arrow was lost or read from a stub. Every symbol
+    is read now, each keypoint within 10 px."""
+    _assert_read_only_now(make_case(idx, Style.LOOSE, bench_backgrounds, seed),
+                          {"_ink_coloured_cores": lambda core, rgb, ink: None}, 10.0)
