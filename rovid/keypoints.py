@@ -2884,9 +2884,15 @@ def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.nda
 # stroke grown is still little wider than the pen), and within UNMIX_MAX_RESIDUAL (8-bit
 # RGB) of that line. Over seeds 0-121, 0.38 read 11 more sketches and lost 3 against 0.45;
 # 0.41 and 0.34 did less well (6 and 11 more, 3 and 5 lost).
-UNMIX_MAX_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are thin
+# Wider pens break so too where their blend leaves the family (a 4-7 px pink pen over orange
+# wood reads orange along its edges and in its gaps): their pieces longer than a digit (an
+# arm's digit, blurred thick, would grow into the stroke beside it) seed the growth as well.
+UNMIX_THIN_MEAN_WIDTH_PX = 4.0  # pieces whose mean width (px) is at most this are a thin pen's ...
+UNMIX_MAX_MEAN_WIDTH_PX = 8.0  # ... and up to this, a wider pen's when longer than a digit ...
 UNMIX_MIN_DASH_PX = 3  # ... at least this long (px; 3 rather than 4 read one more sketch over seeds 0-121, lost none)
-UNMIX_MAX_DASH_WIDTH_PX = 3.5  # ... and enclosing at most this many px² per px of length are a pen's dashes
+UNMIX_MAX_DASH_WIDTH_PX = 3.5  # ... enclosing at most this many px² per px of length (a thin pen's) ...
+UNMIX_WIDE_DASH_WIDTH_PX = 7.5  # ... or this many (a wider pen's) are its dashes
+UNMIX_RIM_PX = 2  # ... and their growth kept only where it reaches out further than this (px) from the ink
 # (JPEG smears a 2-3 px pen's blend: 3.5 rather than 2.5 read 8 more sketches over seeds 0-121, lost 1)
 UNMIX_REACH_PX = 2
 UNMIX_STEPS = 12
@@ -2947,32 +2953,38 @@ def _unmix(pix: np.ndarray, bg: np.ndarray, entry: PaletteEntry) -> np.ndarray:
     return ink
 
 
-def _dash_like(contour: np.ndarray) -> bool:
-    """Whether an outer contour can be a piece of a thin pen's stroke: at least
-    UNMIX_MIN_DASH_PX long, no wider on average than UNMIX_MAX_MEAN_WIDTH_PX, and line-like
-    (its enclosed area at most UNMIX_MAX_DASH_WIDTH_PX times its length: a speck of texture
-    is as wide as long)."""
+def _dash_like(contour: np.ndarray, digit_px: float, wide: bool) -> bool:
+    """Whether an outer contour can be a piece of a pen's broken stroke: at least
+    UNMIX_MIN_DASH_PX long, no wider on average than UNMIX_THIN_MEAN_WIDTH_PX (wide: wider
+    than that, up to UNMIX_MAX_MEAN_WIDTH_PX, and longer than a digit's digit_px), and
+    line-like (its enclosed area at most UNMIX_MAX_DASH_WIDTH_PX times its length: a speck
+    of texture is as wide as long)."""
     _, _, w, h = cv2.boundingRect(contour)
     length = max(w, h)
     if length < UNMIX_MIN_DASH_PX:
         return False
-    return cv2.contourArea(contour) <= UNMIX_MAX_DASH_WIDTH_PX * length and _mean_width(contour) <= UNMIX_MAX_MEAN_WIDTH_PX
+    width, area = _mean_width(contour), cv2.contourArea(contour)
+    if wide:
+        return (UNMIX_THIN_MEAN_WIDTH_PX < width <= UNMIX_MAX_MEAN_WIDTH_PX and length > digit_px
+                and area <= UNMIX_WIDE_DASH_WIDTH_PX * length)
+    return width <= UNMIX_THIN_MEAN_WIDTH_PX and area <= UNMIX_MAX_DASH_WIDTH_PX * length
 
 
-def dash_pieces(found: tuple) -> list[np.ndarray]:
+def dash_pieces(found: tuple, digit_px: float = KeypointConfig.digit_max_size_px, wide: bool = False) -> list[np.ndarray]:
     """The outer contours, among a mask's (cv2.findContours with RETR_CCOMP), of the pieces
-    that look like a thin pen's dashes (see _dash_like)."""
-    return [c for c in outer_contours(found) if len(c) >= 3 and _dash_like(c)]
+    that look like a pen's dashes (see _dash_like; digit_px: the largest digit's size)."""
+    return [c for c in outer_contours(found) if len(c) >= 3 and _dash_like(c, digit_px, wide)]
 
 
 def unmix_thin_ink(mask: np.ndarray, rgb: np.ndarray, entry: PaletteEntry, others: np.ndarray | None,
-                   pieces: list[np.ndarray] | None = None) -> np.ndarray:
+                   pieces: list[np.ndarray] | None = None, gaps_only: bool = False) -> np.ndarray:
     """The mask with thin strokes' blended pixels added (a new array), or mask itself.
 
     The ink grows from the thin pieces (outer contours of pieces of the mask; by default its
     own dash_pieces), UNMIX_REACH_PX a step for up to UNMIX_STEPS steps, through pixels that
     unmix as ink (see _unmix), and no nearer than UNMIX_OTHERS_CLEAR_PX to the other colours'
-    ink (others), whose blended and JPEG-ringed edges are no ink of this colour."""
+    ink (others), whose blended and JPEG-ringed edges are no ink of this colour. gaps_only:
+    only the growth that reaches out into a gap is kept (see _gap_growth)."""
     thin = dash_pieces(cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)) if pieces is None else pieces
     if not thin:
         return mask
@@ -3013,9 +3025,28 @@ def unmix_thin_ink(mask: np.ndarray, rgb: np.ndarray, entry: PaletteEntry, other
     if not added:
         return mask
     flat = np.concatenate(added)
+    if gaps_only:
+        flat = _gap_growth(inked, flat)
+        if not len(flat):
+            return mask
     out = mask.copy()
     out[flat // cw + y0, flat % cw + x0] = 1
     return out
+
+
+def _gap_growth(inked: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """Of the pixels grown onto a crop of the mask (flat indices into it), those of the
+    runs of growth that reach out more than UNMIX_RIM_PX from the ink: into a gap of the
+    stroke, not along its blended edge."""
+    grown = np.zeros_like(inked)
+    grown.ravel()[flat] = 1
+    k = 2 * UNMIX_RIM_PX + 1
+    far = grown & (1 - cv2.dilate(inked, np.ones((k, k), np.uint8)))
+    n, runs = cv2.connectedComponents(grown, connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[runs[far > 0]] = True
+    keep[0] = False
+    return flat[keep[runs.ravel()[flat]]]
 
 
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
@@ -3033,7 +3064,10 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     if rgb is not None:
         found = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
         bridged = bridge_gaps(mask, others, config.digit_max_size_px, found)
-        grown = unmix_thin_ink(bridged, rgb, entry, others, dash_pieces(found))
+        grown = unmix_thin_ink(bridged, rgb, entry, others, dash_pieces(found, config.digit_max_size_px))
+        wide = dash_pieces(found, config.digit_max_size_px, wide=True)
+        if wide:
+            grown = unmix_thin_ink(grown, rgb, entry, others, wide, gaps_only=True)
         if grown is not bridged:  # unmixing may leave gaps that bridging can cross now
             grown = bridge_gaps(grown, others, config.digit_max_size_px)
         if grown is not mask:

@@ -1811,3 +1811,51 @@ def test_benchmark_green_arrow_from_a_green_block_keeps_its_head(bench_backgroun
     is read now, each keypoint within 10 px."""
     _assert_read_only_now(make_case(idx, Style.LOOSE, bench_backgrounds, seed),
                           {"_ink_coloured_cores": lambda core, rgb, ink: None}, 10.0)
+
+
+def _broken_wide_pink_stroke() -> np.ndarray:
+    """A 6 px pink stroke over orange wood, 150 px long, with a 10 px stretch in its middle
+    drawn at 45 % opacity: the blend reads orange (hue 11 degrees), outside pink's family."""
+    rgb = np.full((60, 200, 3), (200, 130, 60), np.uint8)
+    cv2.line(rgb, (25, 30), (175, 30), (255, 106, 138), 6, cv2.LINE_AA)
+    blend = np.round(0.45 * np.array([255, 106, 138]) + 0.55 * np.array([200, 130, 60])).astype(np.uint8)
+    rgb[27:34, 95:105] = blend
+    return rgb
+
+
+def test_a_wide_pens_stroke_broken_where_its_blend_leaves_the_family_is_unmixed_whole() -> None:
+    """Pieces of a 6 px pen are too wide for a thin pen's dashes: the gap stayed open and the
+    shaft was two strokes. Pieces of a pen up to 8 px that are longer than a digit seed the
+    growth now, which fills the gap, and only there."""
+    rgb = _broken_wide_pink_stroke()
+    mask = kp.load_masks(rgb).masks["pink"].copy()
+    assert cv2.connectedComponents(mask)[0] - 1 == 2
+    found = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    assert kp.dash_pieces(found, 34.0) == []
+    wide = kp.dash_pieces(found, 34.0, wide=True)
+    assert len(wide) == 2
+    grown = kp.unmix_thin_ink(mask, rgb, DEFAULT_PALETTE.entry("pink"), None, wide, gaps_only=True)
+    assert cv2.connectedComponents(grown)[0] - 1 == 1
+    added = (grown > mask)
+    assert np.all(added[:, :90] == 0) and np.all(added[:, 110:] == 0)  # only in and beside the gap
+    with mock.patch.object(kp, "UNMIX_MAX_MEAN_WIDTH_PX", kp.UNMIX_THIN_MEAN_WIDTH_PX):
+        assert kp.dash_pieces(found, 34.0, wide=True) == []
+
+
+def test_a_digit_sized_wide_piece_seeds_no_growth() -> None:
+    """An arm's digit blurred 5-6 px thick beside a stroke would grow into it: a wide piece no
+    longer than a digit is no dash."""
+    mask = np.zeros((60, 60), np.uint8)
+    cv2.line(mask, (10, 30), (30, 30), 1, 6)  # 27 px long, 6 px wide
+    found = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    assert kp.dash_pieces(found, 34.0, wide=True) == []
+    assert len(kp.dash_pieces(found, 25.0, wide=True)) == 1
+
+
+def test_benchmark_wide_pink_pen_broken_over_wood(bench_backgrounds) -> None:
+    """Geometric 72/11: a pink pen about 6 px wide over wood whose blend left the pink
+    family along a stretch of shaft: its pieces were too wide to seed the unmixing, and the
+    shaft stayed broken (a piece read as an arrow of its own, the drawn one lost). Every
+    symbol is read now, each keypoint within 8 px."""
+    _assert_read_only_now(make_case(11, Style.GEOMETRIC, bench_backgrounds, 72),
+                          {"UNMIX_MAX_MEAN_WIDTH_PX": kp.UNMIX_THIN_MEAN_WIDTH_PX}, 8.0)
