@@ -1295,6 +1295,7 @@ class _Parts:
     cues: np.ndarray | None = None  # a frame's component: its ink_check.component_cues
     path_cues: list[np.ndarray] = field(default_factory=list)  # ... and ink_check.path_cues, per arrow then circle
     marks: list[np.ndarray] = field(default_factory=list)  # digit-sized ink left when an object was split off
+    rings: list[Circle] = field(default_factory=list)  # tail-ring-sized loops no arrow leaves (see _rings_turned)
 
 
 @dataclass
@@ -1499,6 +1500,10 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
             _trace_arrow(g, comp, head, loops, used, heads, offset, config, parts, demoted, traced)
     if not heads:
         parts.arrows += [a for a in (_ringed_head_arrow(g, comp, lp, offset, config) for lp in loops) if a is not None]
+    for lp in loops:
+        centre = lp.fit.center + offset
+        if lp.ring and not any(np.hypot(*(np.asarray(a.tail) - centre)) <= lp.fit.radius for a, _ in parts.arrows):
+            parts.rings.append(Circle(tuple(centre), lp.fit.radius, confidence=_circle_confidence(lp.fit)))
     for i, e in enumerate(g.edges):
         if i not in used and e.length > 0:
             parts.leftovers.append(e.pts + offset)
@@ -3098,6 +3103,9 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         warnings += parts.warnings
         warnings += _headless_warnings(parts, entry, config)
     symbols = _attach_rotations(arrows, circles)
+    rings = [ring for parts in parsed for ring in parts.rings]
+    if rings:
+        symbols = _rings_turned(symbols, arrows, rings)
     if pens:
         # a free arrow (not a circle's rotation) shorter than an arrowhead of its pen is the
         # corner of a same-hue object (a block's face), not a drawn arrow: heads are about
@@ -3347,6 +3355,21 @@ def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circ
             claimed[owner] = arrow
     circ = [Circle(c.center, c.radius, c.arm, c.confidence, claimed.get(k)) for k, c in enumerate(circles)]
     return circ + symbols
+
+
+def _rings_turned(symbols: list[Symbol], arrows: list[tuple[Arrow, np.ndarray]], rings: list[Circle]) -> list[Symbol]:
+    """symbols with each ring that no arrow leaves (small enough to be a tail ring) made a
+    circle where a free arrow runs around it (see _attach_rotations), with that arrow as its
+    rotation: a rotation's small circle. Other rings stay out (a lone ring is no symbol).
+    The new circles follow the others (ink_check's cues index circles from the first)."""
+    free = [(a, path) for a, path in arrows if any(s is a for s in symbols)]
+    turned = [s for s in _attach_rotations(free, rings) if isinstance(s, Circle) and s.rotation is not None]
+    if not turned:
+        return symbols
+    taken = {id(c.rotation) for c in turned}
+    kept = [s for s in symbols if id(s) not in taken]
+    n_circles = sum(isinstance(s, Circle) for s in kept)
+    return kept[:n_circles] + turned + kept[n_circles:]
 
 
 def _symbol_cues(parts: _Parts, first_circle: int) -> dict[int, np.ndarray]:

@@ -1859,3 +1859,33 @@ def test_benchmark_wide_pink_pen_broken_over_wood(bench_backgrounds) -> None:
     symbol is read now, each keypoint within 8 px."""
     _assert_read_only_now(make_case(11, Style.GEOMETRIC, bench_backgrounds, 72),
                           {"UNMIX_MAX_MEAN_WIDTH_PX": kp.UNMIX_THIN_MEAN_WIDTH_PX}, 8.0)
+
+
+@pytest.mark.parametrize("width", [8.0, 10.0])
+def test_a_rotations_small_circle_of_a_wide_pen_is_read_with_its_arrow(width: float) -> None:
+    """A rotation's circle of radius 20 drawn with an 8-10 px pen is as small as a tail ring,
+    and no arrow leaves it: it was dropped, and only its curved arrow read, as a free arrow.
+    A ring that a free arrow runs around is that arrow's circle now."""
+    sk = draw_sketch(_grey(320, 240), [[CircleSpec((160.0, 120.0), 20.0, rotation_deg=120.0)]],
+                     DrawOptions(style=Style.GEOMETRIC, stroke_width_px=width), seed=1, jpeg_quality=85)
+    with mock.patch.object(kp, "_rings_turned", lambda symbols, arrows, rings: symbols):
+        assert [type(s) for st in kp.extract(sk.image).steps for s in st.symbols] == [Arrow]
+    (circle,) = [s for st in kp.extract(sk.image).steps for s in st.symbols]
+    assert isinstance(circle, Circle) and circle.rotation is not None
+    assert math.dist(circle.center, (160.0, 120.0)) < 3.0 and abs(circle.radius - 20.0) < 3.0
+
+
+def test_a_lone_ring_is_still_no_symbol() -> None:
+    """A small ring with nothing around it is no circle (a tail ring whose shaft is lost)."""
+    bg = _grey(320, 240)
+    cv2.circle(bg, (160, 120), 20, (255, 106, 138), 9, cv2.LINE_AA)
+    with pytest.raises(KeypointError):
+        kp.extract(bg)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(114, 0, "geometric"), (7, 57, "loose")])
+def test_benchmark_small_rotation_circle_of_a_wide_pen(bench_backgrounds, seed: int, idx: int, style: str) -> None:
+    """A pink rotation circle of radius 20-21, drawn with a wide pen, is tail-ring sized: it
+    was dropped and its arrow read alone. Every symbol is read now, each within 8 px."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
+                          {"_rings_turned": lambda symbols, arrows, rings: symbols}, 8.0)
