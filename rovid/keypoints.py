@@ -3339,22 +3339,23 @@ def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfi
 
 
 def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circle]) -> list[Symbol]:
-    """Curved arrows that run around a circle at a steady distance become that circle's rotation."""
-    symbols: list[Symbol] = []
-    claimed: dict[int, Arrow] = {}
-    for arrow, path in arrows:
-        owner = None
+    """Curved arrows that run around a circle at a steady distance become that circle's
+    rotation, the longest first: a digit beside the circle, read as a short arrow, must not
+    take the place of the rotation drawn there."""
+    pairs = []
+    for a, (arrow, path) in enumerate(arrows):
         for k, c in enumerate(circles):
             r = np.linalg.norm(path - np.asarray(c.center), axis=1)
-            if k not in claimed and c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean():
-                owner = k
-                break
-        if owner is None:
-            symbols.append(arrow)
-        else:
-            claimed[owner] = arrow
+            if c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean():
+                pairs.append((-float(np.hypot(*np.diff(path, axis=0).T).sum()), a, k))
+    claimed: dict[int, Arrow] = {}
+    taken: set[int] = set()
+    for _, a, k in sorted(pairs):
+        if a not in taken and k not in claimed:
+            claimed[k] = arrows[a][0]
+            taken.add(a)
     circ = [Circle(c.center, c.radius, c.arm, c.confidence, claimed.get(k)) for k, c in enumerate(circles)]
-    return circ + symbols
+    return circ + [arrow for a, (arrow, _) in enumerate(arrows) if a not in taken]
 
 
 def _rings_turned(symbols: list[Symbol], arrows: list[tuple[Arrow, np.ndarray]], rings: list[Circle]) -> list[Symbol]:

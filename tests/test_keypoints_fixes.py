@@ -1889,3 +1889,34 @@ def test_benchmark_small_rotation_circle_of_a_wide_pen(bench_backgrounds, seed: 
     was dropped and its arrow read alone. Every symbol is read now, each within 8 px."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
                           {"_rings_turned": lambda symbols, arrows, rings: symbols}, 8.0)
+
+
+def _arc(centre: tuple[float, float], radius: float, start_deg: float, end_deg: float) -> np.ndarray:
+    t = np.radians(np.linspace(start_deg, end_deg, 40))
+    return np.stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)], axis=1)
+
+
+def test_the_longest_arrow_around_a_circle_is_its_rotation() -> None:
+    """An arm's digit beside a circle, read as a short arrow and listed first, took the
+    circle's rotation, and the curved arrow drawn around it was left a free arrow. The
+    longest arrow that runs around the circle is its rotation now; the short one stays free."""
+    circle = Circle((100.0, 100.0), 30.0)
+    digit_path, turn_path = _arc((100.0, 100.0), 55.0, 200.0, 215.0), _arc((100.0, 100.0), 45.0, -40.0, 60.0)
+    digit = Arrow(tuple(digit_path[0]), (), tuple(digit_path[-1]))
+    turn = Arrow(tuple(turn_path[0]), (), tuple(turn_path[-1]))
+    out = kp._attach_rotations([(digit, digit_path), (turn, turn_path)], [circle])
+    assert out[0].rotation is turn and out[1:] == [digit]
+
+
+@pytest.mark.parametrize("seed, idx, style", [(111, 5, "geometric"), (57, 35, "loose")])
+def test_benchmark_arm_digit_beside_a_circle_does_not_take_its_rotation(bench_backgrounds, seed: int, idx: int,
+                                                                        style: str) -> None:
+    """The arm's "2" beside a rotation circle, read as a short arrow, was made the circle's
+    rotation, and the drawn rotation became a free arrow. The circle's rotation is the drawn
+    one now, tail and head within 8 px (the digit's arrow is still read, as a free arrow)."""
+    sk = make_case(idx, Style(style), bench_backgrounds, seed)
+    (truth,) = [s for st in sk.truth.steps for s in st.symbols if isinstance(s, Circle) and s.rotation is not None]
+    (read,) = [s for st in kp.extract(sk.image).steps for s in st.symbols
+               if isinstance(s, Circle) and math.dist(s.center, truth.center) < 5.0]
+    assert math.dist(read.rotation.tail, truth.rotation.tail) < 8.0
+    assert math.dist(read.rotation.head, truth.rotation.head) < 8.0
