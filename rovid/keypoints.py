@@ -3113,6 +3113,8 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         length = {id(a): _drawn_length(path, mask, pens[id(a)]) for a, path in arrows}
         symbols = [sym for sym in symbols
                    if not isinstance(sym, Arrow) or length[id(sym)] >= _head_length(pens[id(sym)])]
+    digits = {id(a) for a, path in arrows if _fits_a_digit(path, a)}
+    symbols = [sym for sym in symbols if id(sym) not in digits]
     if cues:
         keys = [id(sym) if isinstance(sym, Arrow) else k for k, sym in enumerate(symbols)]  # circles come first
         symbols = [sym for sym, key in zip(symbols, keys) if key not in cues or ink_check.is_ink(cues[key])]
@@ -3120,6 +3122,19 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]
     return symbols, warnings
+
+
+DIGIT_ARROW_MAX_PX = 30.0  # an arrow whose box's diagonal is at most this (px) is the size of a written digit
+
+
+def _fits_a_digit(path: np.ndarray, arrow: Arrow) -> bool:
+    """Whether an arrow (its shaft's points path, image px) is no larger than a digit
+    (DIGIT_ARROW_MAX_PX): then it is an arm's "1" or "2" read as an arrow, where a same-hue
+    object or a stroke it touches made its component larger than a digit (ink that small on
+    its own is a digit: see _parse_colour's small marks). A drawn arrow is longer: an
+    arrowhead and a shaft, 50 px and more in the benchmark, and a diagonal arrow read
+    short (its tail cut off) still spans 33 px and more."""
+    return float(np.hypot(*np.ptp(np.vstack([path, arrow.head]), axis=0))) <= DIGIT_ARROW_MAX_PX
 
 
 TIP_INK_REACH_HALF_WIDTHS = 2.0  # the ink beyond an arrow's tip counted in its drawn length, in pen half-widths

@@ -1920,3 +1920,23 @@ def test_benchmark_arm_digit_beside_a_circle_does_not_take_its_rotation(bench_ba
                if isinstance(s, Circle) and math.dist(s.center, truth.center) < 5.0]
     assert math.dist(read.rotation.tail, truth.rotation.tail) < 8.0
     assert math.dist(read.rotation.head, truth.rotation.head) < 8.0
+
+
+def test_an_arrow_no_larger_than_a_digit_is_no_arrow() -> None:
+    """Ink no larger than a digit on its own is read as a digit; an arrow read out of a
+    larger component is held to a digit's size too (its box's diagonal, DIGIT_ARROW_MAX_PX)."""
+    for w, h, small in ((20.0, 18.0, True), (28.0, 10.0, True), (25.0, 25.0, False), (40.0, 5.0, False)):
+        path = np.array([[100.0, 100.0], [100.0 + w / 2, 100.0 + h / 2]])
+        assert kp._fits_a_digit(path, Arrow((100.0, 100.0), (), (100.0 + w, 100.0 + h))) is small
+
+
+@pytest.mark.parametrize("seed, idx, style", [(111, 5, "geometric"), (76, 17, "geometric"), (94, 23, "geometric"),
+                                              (57, 35, "loose"), (54, 17, "loose")])
+def test_benchmark_digit_sized_arrow_on_a_same_hue_object_is_dropped(bench_backgrounds, seed: int, idx: int,
+                                                                     style: str) -> None:
+    """An arm's digit written against a same-hue object (a blue "2" on a blue disc or block),
+    or a corner of such an object beside a stroke, read as an arrow 15-23 px across: an extra
+    symbol. Arrows no larger than a digit are dropped now: every symbol is read, each
+    keypoint within 10 px."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
+                          {"_fits_a_digit": lambda path, arrow: False}, 10.0)
