@@ -601,6 +601,16 @@ def thin_all(masks: Sequence[np.ndarray]) -> list[np.ndarray]:
 # ---------------------------------------------------------------- stroke graph
 
 
+def _polyline_length(pts: np.ndarray) -> float:
+    """The length (px) of a polyline of points (N, 2)."""
+    return float(np.hypot(*np.diff(pts, axis=0).T).sum())
+
+
+def _arc_lengths(pts: np.ndarray) -> np.ndarray:
+    """The distance (px) along a polyline of points (N, 2) from its first point to each."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+
+
 @dataclass
 class Node:
     """A graph node in crop pixel coordinates: a line end, a junction, or a thick blob."""
@@ -621,7 +631,7 @@ class Edge:
     @functools.cached_property
     def length(self) -> float:
         """Arc length in pixels (pts is never changed after construction)."""
-        return float(np.hypot(*np.diff(self.pts, axis=0).T).sum()) if len(self.pts) > 1 else 0.0
+        return _polyline_length(self.pts) if len(self.pts) > 1 else 0.0
 
     def from_node(self, n: int) -> np.ndarray:
         """Points ordered starting at node n."""
@@ -1273,7 +1283,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _direction_at(pts: np.ndarray, skip: float, span: float) -> np.ndarray:
     """Unit direction of a chain leaving pts[0]: from `skip` px along it to `skip + span` px."""
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s = _arc_lengths(pts)
     skip = min(skip, s[-1] / 3)
     k0 = min(int(np.searchsorted(s, skip)), len(pts) - 1)
     k1 = min(int(np.searchsorted(s, skip + span)), len(pts) - 1)
@@ -1420,7 +1430,7 @@ def _is_edge_blend(comp: np.ndarray, rgb: np.ndarray) -> bool:
 def _troubles(parts: _Parts, config: KeypointConfig) -> int:
     """How many problems a component's parse has: warnings, and strokes long enough to be
     a shaft that nothing claimed (headless arrows)."""
-    long = sum(1 for pts in parts.leftovers if float(np.hypot(*np.diff(pts, axis=0).T).sum()) >= 2 * config.digit_max_size_px)
+    long = sum(1 for pts in parts.leftovers if _polyline_length(pts) >= 2 * config.digit_max_size_px)
     return len(parts.warnings) + long
 
 
@@ -1637,7 +1647,7 @@ def _loop_start(pts: np.ndarray, hw: float, config: KeypointConfig, shaft_min: f
     having swept the circle it starts with, leaving at least shaft_min px after it, or None.
     Only the nearest points within LOOP_START_WINDOW of their neighbours on either side are
     tried (a hand's tremor makes a nearest point of every wiggle)."""
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s = _arc_lengths(pts)
     d = np.hypot(*(pts - pts[0]).T)
     w = LOOP_START_WINDOW
     nearest = d <= np.lib.stride_tricks.sliding_window_view(np.pad(d, w, mode="edge"), 2 * w + 1).min(axis=1)
@@ -1807,7 +1817,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
         return None  # a thin pen's tail dot (see THIN_DOT_MAX_HW)
     score = 0.7 if forked or width >= 5 * hw + 2 else 0.5
     _, tri = cv2.minEnclosingTriangle(hull)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s = _arc_lengths(pts)
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
     return _Head(n, shaft, tip, score * min(1.0, solidity), roundness)
@@ -1820,7 +1830,7 @@ def _turns_back(pts: np.ndarray, forward: np.ndarray, size: float) -> bool:
     """Whether a chain leaving a free end (pts, from the end; forward: the direction of travel
     into that end) turns by more than BARE_HEAD_MAX_TURN_DEG between 0.6 and 1.2 head
     lengths (size, px) along: the barb of a V and the shaft it folds back into."""
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s = _arc_lengths(pts)
     k0, k1 = np.searchsorted(s, [0.6 * size, 1.2 * size])
     if k1 >= len(pts) or k1 <= k0:
         return False
@@ -2012,7 +2022,7 @@ def _corner_heads(g: Graph, comp: np.ndarray, used: set[int], heads: list[_Head]
             continue
         (k, forward), end = found
         pts = e.from_node(end)
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        s = _arc_lengths(pts)
         apex = pts[k]
         reach = march_to_edge(comp, apex, forward, 6 * hw + 6)
         other = g.other(i, end)
@@ -2041,7 +2051,7 @@ def _corner_on(g: Graph, pts: np.ndarray, min_barb: float,
     hw = g.half_width
     size = _head_length(hw)
     skip, span = 1.5 * hw, max(5.0, 3.0 * hw)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    s = _arc_lengths(pts)
     ks = np.flatnonzero((s >= max(0.25 * size, min_barb)) & (s <= 1.6 * size) & (s <= s[-1] - max(2.0 * hw, 4.0)))
     if len(ks) == 0:
         return None
@@ -3145,7 +3155,7 @@ def _drawn_length(path: np.ndarray, mask: np.ndarray, hw: float) -> float:
     ink of the colour's mask straight on beyond the tip, up to TIP_INK_REACH_HALF_WIDTHS
     half-widths hw. An open V's tip is read at its skeleton's corner, about half a pen
     inside the ink; a filled head's tip is its triangle's corner."""
-    along = float(np.hypot(*np.diff(path, axis=0).T).sum())
+    along = _polyline_length(path)
     reach = TIP_INK_REACH_HALF_WIDTHS * hw
     way = -_direction_at(path[::-1], 0.0, max(3.0, reach))
     return along + march_to_edge(mask, path[-1], way, reach)
@@ -3224,7 +3234,7 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
     arc's (BROKEN_CIRCLE_MIN_DEG) with the frame showing the ink along the rest of the rim
     (see _broken_circle). The arcs are taken from the leftovers; one part per circle is returned."""
     pieces = [(k, pts) for k, parts in enumerate(parsed) for pts in parts.leftovers
-              if float(np.hypot(*np.diff(pts, axis=0).T).sum()) > config.digit_max_size_px]
+              if _polyline_length(pts) > config.digit_max_size_px]
     if len(pieces) < 2:
         return []
     pieces.sort(key=lambda piece: -len(piece[1]))
@@ -3268,7 +3278,7 @@ ARC_MAX_RESIDUAL = 0.05
 def _could_be_arc(pts: np.ndarray) -> bool:
     """Cheap test before an ellipse fit: a stroke sweeping BROKEN_CIRCLE_MIN_DEG or more
     around a centre is long for the distance between its ends."""
-    arc = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    arc = _polyline_length(pts)
     return arc >= 1.2 * float(np.hypot(*(pts[0] - pts[-1])))
 
 
@@ -3311,7 +3321,7 @@ def _shaft_gap(path: np.ndarray, pts: np.ndarray, hw: float, own: bool) -> tuple
     whose shaft is path (tail first) behind its tail, else None. A piece of the arrow's own
     component (own) that meets the tail is a way on that tracing the shaft refused (the
     tail ended at a fork): it must lie clear of the tail, across a gap."""
-    if float(np.hypot(*np.diff(pts, axis=0).T).sum()) < JOIN_MIN_PIECE_PX:
+    if _polyline_length(pts) < JOIN_MIN_PIECE_PX:
         return None
     reach = max(3, int(4 * hw))  # skeleton points, about a pixel apart
     back = _unit(path[0] - path[min(len(path) - 1, reach)])
@@ -3340,7 +3350,7 @@ def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfi
     drawn strokes tangled past reading (a barb drawn back over the shaft) are not dropped
     without a word."""
     shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
-    lengths = [float(np.hypot(*np.diff(pts, axis=0).T).sum()) for pts in parts.leftovers]
+    lengths = [_polyline_length(pts) for pts in parts.leftovers]
     out = [KeypointWarning("arrow_without_head",
                            f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
                            "(draw an open V or a filled triangle at the goal)", _region(pts, 2))
@@ -3362,7 +3372,7 @@ def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circ
         for k, c in enumerate(circles):
             r = np.linalg.norm(path - np.asarray(c.center), axis=1)
             if c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean():
-                pairs.append((-float(np.hypot(*np.diff(path, axis=0).T).sum()), a, k))
+                pairs.append((-_polyline_length(path), a, k))
     claimed: dict[int, Arrow] = {}
     taken: set[int] = set()
     for _, a, k in sorted(pairs):
@@ -3394,7 +3404,7 @@ def _symbol_cues(parts: _Parts, first_circle: int) -> dict[int, np.ndarray]:
     n = len(parts.arrows) + len(parts.circles)
     out = {}
     for (arrow, path), cues in zip(parts.arrows, parts.path_cues):
-        length = float(np.hypot(*np.diff(path, axis=0).T).sum())
+        length = _polyline_length(path)
         out[id(arrow)] = ink_check.symbol_cues(parts.cues, cues, n, False, arrow.confidence, length, parts.half_width)
     for k, (c, cues) in enumerate(zip(parts.circles, parts.path_cues[len(parts.arrows):])):
         out[first_circle + k] = ink_check.symbol_cues(parts.cues, cues, n, True, c.confidence, c.radius, parts.half_width)
@@ -3480,7 +3490,7 @@ def _stroke_role(s: StrokePath, config: KeypointConfig) -> _StrokeRole:
     width = float(np.mean(s.widths))
     if s.filled:
         return _StrokeRole("tri_head", s)
-    arc = float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
+    arc = _polyline_length(pts) if len(pts) > 1 else 0.0
     if arc <= max(2.0, 0.6 * width):
         return _StrokeRole("dot", s, pts.mean(axis=0))
     if len(pts) >= 8 and _could_be_loop(pts, arc):
