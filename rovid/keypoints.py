@@ -2854,11 +2854,8 @@ def _hugs(mask: np.ndarray, others: np.ndarray | None, box: np.ndarray) -> bool:
     x, y, w, h = (int(v) for v in box)
     r = FRINGE_REACH_PX
     x0, y0 = max(0, x - r), max(0, y - r)
-    comp, near = mask[y0:y + h + r, x0:x + w + r], others[y0:y + h + r, x0:x + w + r]
-    if not cv2.countNonZero(near):
-        return False
-    n = cv2.countNonZero(comp)
-    return cv2.countNonZero(comp & cv2.dilate(near, np.ones((2 * r + 1, 2 * r + 1), np.uint8))) >= FRINGE_MIN_FRACTION * n
+    near = others[y0:y + h + r, x0:x + w + r]
+    return cv2.countNonZero(near) > 0 and _lies_beside(mask[y0:y + h + r, x0:x + w + r], near, FRINGE_MIN_FRACTION)
 
 
 def _stroke_ends(mask: np.ndarray, contours: Sequence[np.ndarray], boxes: np.ndarray, pieces: list[int],
