@@ -715,6 +715,9 @@ def _wide_pen_stroke(comp: np.ndarray, hw: float, max_width: float) -> bool:
 
 INK_OBJECT_RGB_DISTANCE = 45.0  # thin and thick parts further apart than this in RGB are ink and an object
 OBJECT_MAX_FAR_FRACTION = 0.5  # at most this fraction of what a split takes away lies away from the thick parts
+OBJECT_MIN_CORE_PX = 150  # an object's thick core has at least this many pixels ...
+OBJECT_MIN_CORE_FRACTION = 0.1  # ... and this fraction of its component's, unless the thin parts ...
+OBJECT_EDGE_RGB_DISTANCE = 15.0  # ... are this near its colour (RGB): the object's edges, not a stroke
 
 
 def _head_length(hw: float) -> float:
@@ -761,10 +764,14 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     obj = np.median(rgb[core > 0], axis=0).astype(np.float32)  # (medians of 8-bit levels are exact in float32)
     ink = np.median(rgb[thin], axis=0).astype(np.float32) if np.count_nonzero(thin) >= 12 else obj
     n_core = cv2.countNonZero(core)
-    if not _apart(obj, ink) and n_core >= max(150, 0.1 * cv2.countNonZero(comp)):
+    own_edges = float(np.linalg.norm(ink - obj)) <= OBJECT_EDGE_RGB_DISTANCE
+    if not _apart(obj, ink) and n_core >= OBJECT_MIN_CORE_PX and (
+            own_edges or n_core >= OBJECT_MIN_CORE_FRACTION * cv2.countNonZero(comp)):
         # a bulky core (an object, not a head) whose thin parts may be its own edges and
         # corners: take the ink's colour from the most vivid (highest-chroma) tenth of the
-        # component's inner pixels instead
+        # component's inner pixels instead. A core that small a part of its component may
+        # be a head's (the thin parts its shaft, a little more blended): it is an object's
+        # only when the thin parts are its colour, not the shaft's
         inner = rgb[(comp > 0) & (dt >= 1.5)]  # 8-bit levels (their medians are exact in float32)
         hi = inner.max(axis=1)
         chroma = hi - inner.min(axis=1)
@@ -1519,7 +1526,11 @@ def _parse_graph(g: Graph, comp: np.ndarray, offset: np.ndarray, config: Keypoin
             parts.leftovers.append(e.pts + offset)
 
 
-RINGED_HEAD_MIN_SCORE = 0.6  # a filled head touching its tail ring must score this well as a head
+RINGED_HEAD_MIN_SCORE = 0.6  # a filled head touching its tail ring must score this well as a head ...
+# ... or this well when the ring and the blob are all the skeleton held, not a spur off it:
+# the blob may take in a little of the ring (0.585, Geometric 110/45), while a V closed into
+# a blob beside its ring, its free barb a spur, scores as much (0.562, Loose 49/4)
+RINGED_HEAD_ALONE_MIN_SCORE = 0.5
 
 
 def _ringed_head_arrow(g: Graph, comp: np.ndarray, lp: _Loop, offset: np.ndarray,
@@ -1527,7 +1538,8 @@ def _ringed_head_arrow(g: Graph, comp: np.ndarray, lp: _Loop, offset: np.ndarray
     """A short arrow drawn with a wide pen whose filled head touches its tail ring, the
     shaft between them thickened into the head's blob: the ring is one edge closing on a
     blob node that nothing else leaves. The blob is read as a filled head (scoring at least
-    RINGED_HEAD_MIN_SCORE) whose shaft runs straight back to the ring's centre, the tail;
+    RINGED_HEAD_MIN_SCORE, or RINGED_HEAD_ALONE_MIN_SCORE when the skeleton held nothing
+    else) whose shaft runs straight back to the ring's centre, the tail;
     (the arrow, its path: image px), or None."""
     if not lp.ring or len(lp.edges) != 1:
         return None
@@ -1539,12 +1551,23 @@ def _ringed_head_arrow(g: Graph, comp: np.ndarray, lp: _Loop, offset: np.ndarray
     length = float(np.linalg.norm(centre - node))
     shaft = resample_polyline(np.stack([node, centre]), 1.0)
     head = _blob_head_on(g, comp, n, i, shaft, length)
-    if head is None or head.score < RINGED_HEAD_MIN_SCORE or float(np.linalg.norm(head.tip - centre)) <= length:
+    alone = len(g.nodes) == 1  # no spur even was pruned off the blob (a V's free barb leaves one)
+    least = RINGED_HEAD_ALONE_MIN_SCORE if alone else RINGED_HEAD_MIN_SCORE
+    if head is None or head.score < least or float(np.linalg.norm(head.tip - centre)) <= length:
         return None  # no filled head, or its tip not beyond the blob's middle, away from the ring
-    path = np.array([centre, node, head.tip]) + offset
+    path = _ringed_path(centre, node, head.tip) + offset
     arrow = Arrow(tuple(path[0]), _resample_waypoints(path, config.waypoint_spacing_px), tuple(path[-1]),
                   confidence=head.score)
     return arrow, path
+
+
+def _ringed_path(centre: np.ndarray, node: np.ndarray, tip: np.ndarray) -> np.ndarray:
+    """The path (x, y, px) of an arrow whose filled head touches its tail ring: straight from
+    the ring's centre to the head's blob node and on to the tip, a point every pixel, not
+    just its three corners: ink_check judges the colours under the path, and the centre
+    lies in the ring's hole."""
+    return np.concatenate([resample_polyline(np.stack([centre, node]), 1.0),
+                           resample_polyline(np.stack([node, tip]), 1.0)[1:]])
 
 
 def _circle_confidence(fit: EllipseFit) -> float:

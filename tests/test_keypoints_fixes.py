@@ -1940,3 +1940,73 @@ def test_benchmark_digit_sized_arrow_on_a_same_hue_object_is_dropped(bench_backg
     keypoint within 10 px."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
                           {"_fits_a_digit": lambda path, arrow: False}, 10.0)
+
+
+def test_a_ringed_heads_path_has_a_point_every_pixel() -> None:
+    """The path of an arrow whose filled head touches its tail ring was its three corners:
+    the ring's centre (in its hole), the blob's node and the tip. ink_check read the colours
+    under those three, mostly not ink, and dropped the arrow. The path runs through the same
+    corners now, with a point at least every pixel."""
+    centre, node, tip = np.array([10.0, 10.0]), np.array([10.0, 40.0]), np.array([25.0, 60.0])
+    path = kp._ringed_path(centre, node, tip)
+    assert np.allclose(path[0], centre) and np.allclose(path[-1], tip)
+    assert np.min(np.hypot(*(path - node).T)) < 1e-9
+    assert np.max(np.hypot(*np.diff(path, axis=0).T)) <= 1.0 + 1e-9
+
+
+def test_benchmark_ringed_head_judged_on_its_ink(bench_backgrounds) -> None:
+    """Geometric 102/34: a short green arrow of a 12 px pen whose filled head touches its
+    tail ring, over a grey block. Judged on three points, two of them off the ink, it looked
+    like no ink and was dropped (its step lost); judged along its path it is read, each
+    keypoint within 4 px."""
+    _assert_read_only_now(make_case(34, Style.GEOMETRIC, bench_backgrounds, 102),
+                          {"_ringed_path": lambda centre, node, tip: np.stack([centre, node, tip])}, 4.0)
+
+
+def test_benchmark_ringed_head_taking_in_some_ring(bench_backgrounds) -> None:
+    """Geometric 110/45: a blue filled head that touches its tail ring, its blob taking in a
+    little of the ring, scores 0.585 as a head, under the 0.6 it had to reach: the arrow was
+    lost. Where the ring and the blob are all the component holds, 0.5 will do now, and
+    it is read, each keypoint within 4 px."""
+    _assert_read_only_now(make_case(45, Style.GEOMETRIC, bench_backgrounds, 110),
+                          {"RINGED_HEAD_ALONE_MIN_SCORE": 0.6}, 4.0)
+
+
+def _green_disc_with_a_hole() -> np.ndarray:
+    """A dull green disc (a sim plate) with a darker green hole, over orange wood: its ink
+    is a thick ring, whose core is a small part of the component once a stroke joins it."""
+    bg = np.zeros((240, 320, 3), np.uint8)
+    bg[:] = (190, 110, 60)
+    cv2.circle(bg, (210, 120), 70, (79, 148, 90), -1, cv2.LINE_AA)
+    cv2.ellipse(bg, (225, 120), (28, 55), 10, 0, 360, (35, 110, 55), -1, cv2.LINE_AA)
+    return bg
+
+
+@pytest.mark.parametrize("width", [8.0, 10.0])
+def test_a_stroke_over_a_holed_disc_of_its_hue_is_split_off_it(width: float) -> None:
+    """A bright green arrow drawn from a dull green disc with a hole: the disc's thick core
+    was under a tenth of the component, so it was taken for a head and nothing was split
+    off; the component read as nothing. The thin parts are the disc's own colour (its edges),
+    so the core is an object's: the ink is split off by colour, and the arrow is read."""
+    sk = draw_sketch(_green_disc_with_a_hole(), [[ArrowSpec((160.0, 110.0), (95.0, 140.0), 0.1, "dot")]],
+                     DrawOptions(style=Style.GEOMETRIC, stroke_width_px=width), seed=1, jpeg_quality=85)
+    with mock.patch.object(kp, "OBJECT_EDGE_RGB_DISTANCE", -1.0), pytest.raises(KeypointError):
+        kp.extract(sk.image)
+    _assert_matched_within(sk, kp.extract(sk.image), 6.0)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(100, 26, "geometric"), (78, 1, "loose")])
+def test_benchmark_stroke_over_a_same_hue_object_with_a_small_core(bench_backgrounds, seed: int, idx: int,
+                                                                   style: str) -> None:
+    """A green arrow over a green sim disc (Geometric 100/26) or box (Loose 78/1) whose thick
+    core is under a tenth of the component, and whose thin parts are its own edges: nothing
+    was split off and the arrow was lost. Every symbol is read now, each within 6 px."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"OBJECT_EDGE_RGB_DISTANCE": -1.0}, 6.0)
+
+
+def test_benchmark_a_heads_small_core_is_still_no_object(bench_backgrounds) -> None:
+    """Loose 7/26: a wide blue V over a pale blue sink, its apex the component's only thick
+    core, the shaft's centres 36 levels off its colour. Taken for an object whatever its
+    size, the core's colour would be split off the vivid ink and the head lost; a core that
+    small, with thin parts not its colour, is a head's, and the arrow is read."""
+    _assert_read_only_now(make_case(26, Style.LOOSE, bench_backgrounds, 7), {"OBJECT_MIN_CORE_FRACTION": 0.0}, 8.0)
