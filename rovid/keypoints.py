@@ -1441,7 +1441,12 @@ def _troubles(parts: _Parts, config: KeypointConfig) -> int:
     return len(parts.warnings) + long
 
 
-UNREAD_RETRY_MIN_HW = 3.0  # a component read as nothing is parsed again without speckle only at this half-width (px) and up
+# A component read as nothing is parsed again without speckle only at this half-width (px)
+# and up. At 1.5 the teal fringe of a green ring over a dark blue block became a false blue
+# circle (Geometric 2/10); from 2.5 rather than 3 over seeds 0-121, two Geometric sketches
+# are read, none lost: a green arrow joined up by a dark green disc's rim (105/8), a blue
+# rotation arrow across a dark blue block (89/25).
+UNREAD_RETRY_MIN_HW = 2.5
 
 
 def _unread(parts: _Parts) -> bool:

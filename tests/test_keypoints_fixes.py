@@ -2010,3 +2010,13 @@ def test_benchmark_a_heads_small_core_is_still_no_object(bench_backgrounds) -> N
     size, the core's colour would be split off the vivid ink and the head lost; a core that
     small, with thin parts not its colour, is a head's, and the arrow is read."""
     _assert_read_only_now(make_case(26, Style.LOOSE, bench_backgrounds, 7), {"OBJECT_MIN_CORE_FRACTION": 0.0}, 8.0)
+
+
+@pytest.mark.parametrize("seed, idx", [(105, 8), (89, 25)])
+def test_benchmark_stroke_joined_by_a_dull_discs_rim_at_a_mid_pen(bench_backgrounds, seed: int, idx: int) -> None:
+    """Geometric 105/8: a green arrow of a 6.6 px pen whose filled head and tail dot are
+    joined by the rim of a dark green clutter disc (its speckle passing the palette's floors);
+    89/25: a blue rotation arrow of a 5.3 px pen across a dark blue sim block. Each component
+    read as nothing, and only pens of half-width 3 px and up were parsed again without the
+    speckle. From 2.5 these are, and every symbol is read, each keypoint within 6 px."""
+    _assert_read_only_now(make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed), {"UNREAD_RETRY_MIN_HW": 3.0}, 6.0)
