@@ -3279,6 +3279,14 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
             continue
         hw = max(parsed[pieces[g][0]].half_width for g in group)
         pts = np.concatenate([pieces[g][1] for g in group])
+        dashes = _dashes_on(fit, pts, [d for parts in parsed for d in parts.leftovers
+                                       if _polyline_length(d) <= config.digit_max_size_px], hw)
+        if dashes:
+            more = fit_ellipse(np.concatenate([pts] + dashes))
+            if more is not None and more.residual <= ARC_MAX_RESIDUAL and more.coverage_deg > fit.coverage_deg:
+                fit, pts = more, np.concatenate([pts] + dashes)
+            else:
+                dashes = []
         if fit.radius < max(13.0, 4.6 * hw):
             continue
         if fit.coverage_deg >= config.min_circle_coverage_deg:
@@ -3288,10 +3296,26 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
         if circle is None:
             continue
         taken |= set(group)
-        claimed = {id(pieces[g][1]) for g in group}
+        claimed = {id(pieces[g][1]) for g in group} | {id(d) for d in dashes}
         for parts in parsed:
             parts.leftovers = [p for p in parts.leftovers if id(p) not in claimed]
         out.append(_Parts(circles=[circle], half_width=hw))
+    return out
+
+
+def _dashes_on(fit: EllipseFit, arcs: np.ndarray, dashes: list[np.ndarray], hw: float) -> list[np.ndarray]:
+    """Of a colour's leftover strokes no longer than a digit (dashes: image px), those lying
+    on the ellipse fitted to a broken circle's arcs (fit, through the arcs' points arcs):
+    every point within the pen's half-width hw + 2 px of it."""
+    (cx, cy), (d1, d2), ang = cv2.fitEllipse(arcs.astype(np.float32))
+    t = math.radians(ang)
+    out = []
+    for d in dashes:
+        rel = d - (cx, cy)
+        u = rel[:, 0] * math.cos(t) + rel[:, 1] * math.sin(t)
+        v = -rel[:, 0] * math.sin(t) + rel[:, 1] * math.cos(t)
+        if np.all(np.abs(np.hypot(u / (d1 / 2), v / (d2 / 2)) - 1.0) * fit.radius <= hw + 2.0):
+            out.append(d)
     return out
 
 

@@ -2020,3 +2020,25 @@ def test_benchmark_stroke_joined_by_a_dull_discs_rim_at_a_mid_pen(bench_backgrou
     read as nothing, and only pens of half-width 3 px and up were parsed again without the
     speckle. From 2.5 these are, and every symbol is read, each keypoint within 6 px."""
     _assert_read_only_now(make_case(idx, Style.GEOMETRIC, bench_backgrounds, seed), {"UNREAD_RETRY_MIN_HW": 3.0}, 6.0)
+
+
+def test_dashes_on_a_broken_circles_ellipse_are_its_own() -> None:
+    """A thin circle's blend leaves two long arcs and dashes between them. The dashes (no
+    longer than a digit) whose every point lies within the pen of the arcs' ellipse are
+    the circle's; one beside it, or crossing it, is not."""
+    arcs = np.concatenate([_arc((100.0, 100.0), 40.0, 0.0, 70.0), _arc((100.0, 100.0), 40.0, 180.0, 250.0)])
+    fit = kp.fit_ellipse(arcs)
+    on = _arc((100.0, 100.0), 41.0, 120.0, 130.0)
+    beside = _arc((100.0, 100.0), 48.0, 300.0, 310.0)
+    across = np.stack([np.linspace(140.0, 130.0, 8), np.linspace(100.0, 110.0, 8)], axis=1)
+    assert [id(d) for d in kp._dashes_on(fit, arcs, [on, beside, across], 1.5)] == [id(on)]
+
+
+def test_benchmark_broken_circle_closed_by_its_dashes(bench_backgrounds) -> None:
+    """Loose 85/5: a thin blue circle over wood and blue objects, broken into two arcs (150
+    degrees together, short of a broken circle's 200) and a dozen dashes. With the dashes
+    on the arcs' ellipse it sweeps enough, and the circle (its step) is read: every
+    keypoint within 6 px (the circle's centre 0.5 px off; an arrow's head, read as before,
+    4.9 px)."""
+    _assert_read_only_now(make_case(5, Style.LOOSE, bench_backgrounds, 85),
+                          {"_dashes_on": lambda fit, arcs, dashes, hw: []}, 6.0)
