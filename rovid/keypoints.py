@@ -3335,10 +3335,13 @@ def _could_be_arc(pts: np.ndarray) -> bool:
 # same-hue object) breaks into pieces too far apart, or drawn too wide, to bridge
 # (bridge_gaps); the piece at the head reads as the arrow, the rest as headless strokes.
 # A leftover stroke whose end lies behind an arrow's tail (within JOIN_MAX_GAP_PX, off the
-# shaft's backward direction by at most JOIN_MAX_GAP_DEG) and that runs on that way (within
+# shaft's backward direction by at most JOIN_MAX_GAP_DEG, or by at most
+# JOIN_MAX_SIDE_HALF_WIDTHS pen half-widths + 1 px aside from its line: across a 9 px gap,
+# 5 px aside is 33 degrees, Geometric 57/36) and that runs on that way (within
 # JOIN_MAX_TURN_DEG) is the rest of the shaft: the arrow's tail moves to its far end.
 JOIN_MAX_GAP_PX = 50.0
 JOIN_MAX_GAP_DEG = 30.0
+JOIN_MAX_SIDE_HALF_WIDTHS = 3.0
 JOIN_MAX_TURN_DEG = 35.0
 JOIN_MIN_PIECE_PX = 10.0  # shorter pieces give no direction to check
 
@@ -3380,7 +3383,10 @@ def _shaft_gap(path: np.ndarray, pts: np.ndarray, hw: float, own: bool) -> tuple
         d = float(np.linalg.norm(gap))
         if d > JOIN_MAX_GAP_PX or (own and d <= 2 * hw + 2):
             continue
-        if d > 2 * hw + 2 and float(np.dot(_unit(gap), back)) < math.cos(math.radians(JOIN_MAX_GAP_DEG)):
+        along = float(np.dot(gap, back))
+        beside = math.sqrt(max(d * d - along * along, 0.0))  # how far the end lies off the shaft's line
+        if (d > 2 * hw + 2 and along < d * math.cos(math.radians(JOIN_MAX_GAP_DEG))
+                and not (along > 0 and beside <= JOIN_MAX_SIDE_HALF_WIDTHS * hw + 1.0)):
             continue
         if float(np.dot(_unit(on - end), back)) < math.cos(math.radians(JOIN_MAX_TURN_DEG)):
             continue

@@ -2042,3 +2042,26 @@ def test_benchmark_broken_circle_closed_by_its_dashes(bench_backgrounds) -> None
     4.9 px)."""
     _assert_read_only_now(make_case(5, Style.LOOSE, bench_backgrounds, 85),
                           {"_dashes_on": lambda fit, arcs, dashes, hw: []}, 6.0)
+
+
+def test_a_shaft_piece_just_aside_across_a_short_gap_continues_it() -> None:
+    """A leftover piece ending 9 px behind an arrow's tail, 5 px aside from the shaft's line
+    (32 degrees off its backward direction, over the 30 allowed), and running on the same
+    way, is the rest of the shaft: within 3 half-widths + 1 px of the line it joins. One 8 px
+    aside does not."""
+    path = np.stack([np.linspace(100.0, 200.0, 101), np.full(101, 100.0)], axis=1)  # tail first, heading +x
+    near = np.stack([np.linspace(50.0, 92.0, 43), np.full(43, 95.0)], axis=1)
+    far = np.stack([np.linspace(50.0, 92.0, 43), np.full(43, 92.0)], axis=1)
+    gap = kp._shaft_gap(path, near, 1.5, False)
+    assert gap is not None and np.allclose(gap[1][0], (50.0, 95.0))
+    assert kp._shaft_gap(path, far, 1.5, False) is None
+    with mock.patch.object(kp, "JOIN_MAX_SIDE_HALF_WIDTHS", -1.0):
+        assert kp._shaft_gap(path, near, 1.5, False) is None
+
+
+def test_benchmark_thin_shaft_piece_just_aside_of_the_tail(bench_backgrounds) -> None:
+    """Geometric 57/36: a thin pink shaft over a pale scene broken 9 px behind the arrow's
+    read tail, the piece 33 degrees off the shaft's way back: the tail was put 50 px short
+    and the piece warned about as headless. It joins now: every keypoint within 8 px (the
+    tail 7.3 px off, where the piece's ink ends)."""
+    _assert_read_only_now(make_case(36, Style.GEOMETRIC, bench_backgrounds, 57), {"JOIN_MAX_SIDE_HALF_WIDTHS": -1.0}, 8.0)
