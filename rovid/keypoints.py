@@ -1249,6 +1249,17 @@ class EllipseFit:
     radius: float
     coverage_deg: float
     residual: float  # RMS of the normalised radial error
+    axes: tuple[float, float]  # cv2.fitEllipse's full axis lengths (px) ...
+    angle_deg: float  # ... and the rotation of the first one (degrees)
+
+    def unit_coords(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points pts ((N, 2) x, y) in the ellipse's own frame, scaled by its semi-axes: on
+        the ellipse, u**2 + v**2 == 1."""
+        t = math.radians(self.angle_deg)
+        rel = pts - self.center
+        u = rel[:, 0] * math.cos(t) + rel[:, 1] * math.sin(t)
+        v = -rel[:, 0] * math.sin(t) + rel[:, 1] * math.cos(t)
+        return u / (self.axes[0] / 2), v / (self.axes[1] / 2)
 
 
 def fit_ellipse(pts: np.ndarray) -> EllipseFit | None:
@@ -1258,15 +1269,11 @@ def fit_ellipse(pts: np.ndarray) -> EllipseFit | None:
     (cx, cy), (d1, d2), ang = cv2.fitEllipse(pts.astype(np.float32))
     if not (np.isfinite(cx) and np.isfinite(d1) and d1 > 1 and d2 > 1) or max(d1, d2) > 6 * min(d1, d2):
         return None
-    c = np.array([cx, cy])
-    t = math.radians(ang)
-    rel = pts - c
-    u = rel[:, 0] * math.cos(t) + rel[:, 1] * math.sin(t)
-    v = -rel[:, 0] * math.sin(t) + rel[:, 1] * math.cos(t)
-    r_norm = np.hypot(u / (d1 / 2), v / (d2 / 2))
-    theta = np.arctan2(v / (d2 / 2), u / (d1 / 2))
+    fit = EllipseFit(np.array([cx, cy]), (d1 + d2) / 4, 0.0, 0.0, (d1, d2), ang)
+    u, v = fit.unit_coords(pts)
+    theta = np.arctan2(v, u)
     bins = np.unique(((theta + math.pi) / (2 * math.pi) * 36).astype(int) % 36)
-    return EllipseFit(c, (d1 + d2) / 4, len(bins) * 10.0, float(np.sqrt(np.mean((r_norm - 1) ** 2))))
+    return replace(fit, coverage_deg=len(bins) * 10.0, residual=float(np.sqrt(np.mean((np.hypot(u, v) - 1) ** 2))))
 
 
 def march_to_edge(comp: np.ndarray, start: np.ndarray, direction: np.ndarray, limit: float) -> float:
@@ -3219,7 +3226,7 @@ def _broken_circle(pts: np.ndarray, rgb: np.ndarray, mask: np.ndarray, hw: float
     if (fit is None or fit.residual > 0.13 or fit.radius < max(13.0, 4.6 * hw)
             or not BROKEN_CIRCLE_MIN_DEG <= fit.coverage_deg < config.min_circle_coverage_deg):
         return None
-    (cx, cy), (d1, d2), ang = cv2.fitEllipse(pts.astype(np.float32))
+    (cx, cy), (d1, d2), ang = fit.center, fit.axes, fit.angle_deg
     t = math.radians(ang)
     n = max(24, int(math.pi * (d1 + d2) / 2 / 2.0))  # a sample every ~2 px of rim
     th = np.linspace(0, 2 * math.pi, n, endpoint=False)
@@ -3279,8 +3286,8 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
             continue
         hw = max(parsed[pieces[g][0]].half_width for g in group)
         pts = np.concatenate([pieces[g][1] for g in group])
-        dashes = _dashes_on(fit, pts, [d for parts in parsed for d in parts.leftovers
-                                       if _polyline_length(d) <= config.digit_max_size_px], hw)
+        dashes = _dashes_on(fit, [d for parts in parsed for d in parts.leftovers
+                                  if _polyline_length(d) <= config.digit_max_size_px], hw)
         if dashes:
             more = fit_ellipse(np.concatenate([pts] + dashes))
             if more is not None and more.residual <= ARC_MAX_RESIDUAL and more.coverage_deg > fit.coverage_deg:
@@ -3303,20 +3310,11 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
     return out
 
 
-def _dashes_on(fit: EllipseFit, arcs: np.ndarray, dashes: list[np.ndarray], hw: float) -> list[np.ndarray]:
+def _dashes_on(fit: EllipseFit, dashes: list[np.ndarray], hw: float) -> list[np.ndarray]:
     """Of a colour's leftover strokes no longer than a digit (dashes: image px), those lying
-    on the ellipse fitted to a broken circle's arcs (fit, through the arcs' points arcs):
-    every point within the pen's half-width hw + 2 px of it."""
-    (cx, cy), (d1, d2), ang = cv2.fitEllipse(arcs.astype(np.float32))
-    t = math.radians(ang)
-    out = []
-    for d in dashes:
-        rel = d - (cx, cy)
-        u = rel[:, 0] * math.cos(t) + rel[:, 1] * math.sin(t)
-        v = -rel[:, 0] * math.sin(t) + rel[:, 1] * math.cos(t)
-        if np.all(np.abs(np.hypot(u / (d1 / 2), v / (d2 / 2)) - 1.0) * fit.radius <= hw + 2.0):
-            out.append(d)
-    return out
+    on the ellipse fitted to a broken circle's arcs: every point within the pen's half-width
+    hw + 2 px of it."""
+    return [d for d in dashes if np.all(np.abs(np.hypot(*fit.unit_coords(d)) - 1.0) * fit.radius <= hw + 2.0)]
 
 
 # arcs of one drawn circle fit an ellipse together closely (0.01-0.03); a same-hue object's

@@ -2031,7 +2031,7 @@ def test_dashes_on_a_broken_circles_ellipse_are_its_own() -> None:
     on = _arc((100.0, 100.0), 41.0, 120.0, 130.0)
     beside = _arc((100.0, 100.0), 48.0, 300.0, 310.0)
     across = np.stack([np.linspace(140.0, 130.0, 8), np.linspace(100.0, 110.0, 8)], axis=1)
-    assert [id(d) for d in kp._dashes_on(fit, arcs, [on, beside, across], 1.5)] == [id(on)]
+    assert [id(d) for d in kp._dashes_on(fit, [on, beside, across], 1.5)] == [id(on)]
 
 
 def test_benchmark_broken_circle_closed_by_its_dashes(bench_backgrounds) -> None:
@@ -2041,7 +2041,7 @@ def test_benchmark_broken_circle_closed_by_its_dashes(bench_backgrounds) -> None
     keypoint within 6 px (the circle's centre 0.5 px off; an arrow's head, read as before,
     4.9 px)."""
     _assert_read_only_now(make_case(5, Style.LOOSE, bench_backgrounds, 85),
-                          {"_dashes_on": lambda fit, arcs, dashes, hw: []}, 6.0)
+                          {"_dashes_on": lambda fit, dashes, hw: []}, 6.0)
 
 
 def test_a_shaft_piece_just_aside_across_a_short_gap_continues_it() -> None:
