@@ -9,7 +9,8 @@ channel for (b), the strokes rasterised exactly for (c)); on a frame, thin pens 
 their blend with the background are bridged and unmixed back into whole strokes. Every
 mask is then parsed the same way: skeleton -> graph of stroke pieces -> circles, heads,
 shafts, digits; on a frame, shafts broken too far apart to bridge are joined up again
-from the pieces left over.
+from the pieces left over, and a headless shaft to the head it points at across a faintly
+inked gap.
 
 Pixels: x right, y down; a pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is (i+.5, j+.5).
 """
@@ -738,7 +739,7 @@ def _dilate_near(mask: np.ndarray, k: int) -> np.ndarray:
 
 
 def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
-                               max_half_width: float = 9.0) -> np.ndarray:
+                               max_half_width: float = 9.0, entry: PaletteEntry | None = None) -> np.ndarray:
     """The component without a same-hue object the ink touches or crosses, split off by colour.
 
     The thick parts of a component are heads and dots (the ink's own colour) or objects of
@@ -750,8 +751,9 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     component is returned as it is. Where some thick parts are of the ink's colour (a filled
     head beside a block the tail touches: see _ink_coloured_cores), the object's colour is
     that of the others, and a pixel nearer the colour of those parts is ink too: the blend
-    of a thin shaft may lie nearer the object than the head does. max_half_width caps hw: a
-    big object swamps its estimate.
+    of a thin shaft may lie nearer the object than the head does. Given the ink's palette
+    entry, what the split takes away from the thick parts goes back where it unmixes as the
+    ink (see _stroke_blend). max_half_width caps hw: a big object swamps its estimate.
     """
     hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
     rho = max(3.0, 2.0 * hw + 1.5)
@@ -801,7 +803,22 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
         # thick parts is stroke, told apart by the backgrounds it crosses (a green pen over
         # a blue block), and a tail ring's blob the "object"
         return comp
+    if entry is not None:
+        kept |= _stroke_blend(removed & (near_core == 0), rgb, entry)
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
+
+
+def _stroke_blend(far: np.ndarray, rgb: np.ndarray, entry: PaletteEntry) -> np.ndarray:
+    """Of the pixels (far: a boolean mask) that a split gave the object away from its thick
+    parts, those that unmix as the entry's ink over their local background (see _unmix), as
+    a 0/1 mask: a thin pen's shaft leaving the object, whose blend with the background (a
+    blue pen over wood) lies nearer the object's duller colour than the ink's. The object's
+    own colour does not unmix so: it lies off the line from the background to the ink."""
+    out = np.zeros(far.shape, np.uint8)
+    ys, xs = np.nonzero(far)
+    if len(ys):
+        out[ys, xs] = _unmix(rgb[ys, xs].astype(np.float32), _background_around(rgb, ys, xs), entry)
+    return out
 
 
 def _ink_coloured_cores(core: np.ndarray, rgb: np.ndarray, ink: np.ndarray) -> np.ndarray | None:
@@ -1356,7 +1373,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
     hw = stroke_half_width(comp, dt)
     parts = _Parts()
     if rgb is not None:
-        split = separate_objects_by_colour(comp, rgb, dt, hw, config.max_stroke_width_px / 2)
+        split = separate_objects_by_colour(comp, rgb, dt, hw, config.max_stroke_width_px / 2, entry)
         if split is not comp:
             comp = split
             if _digit_sized(comp, config):
@@ -2988,16 +3005,26 @@ def _unmix(pix: np.ndarray, bg: np.ndarray, entry: PaletteEntry) -> np.ndarray:
     """Which of the pixels (N x 3, 8-bit RGB as floats) are ink blended with the background
     behind each (N x 3): along the line from it to one of the entry's reference colours, at
     least UNMIX_MIN_ALPHA of the way and within UNMIX_MAX_RESIDUAL of the line."""
+    return _ink_share(pix, bg, entry) >= UNMIX_MIN_ALPHA
+
+
+def _ink_share(pix: np.ndarray, bg: np.ndarray, entry: PaletteEntry) -> np.ndarray:
+    """How far (N,) each pixel (N x 3, 8-bit RGB as floats) lies from the background behind
+    it (N x 3) towards the nearest-fitting of the entry's reference colours: the largest
+    share (up to UNMIX_MAX_ALPHA) of the way along a line from background to reference that
+    the pixel lies within UNMIX_MAX_RESIDUAL of, -1 where it lies near none (or the
+    background is within UNMIX_MIN_CONTRAST of the ink)."""
     d = pix - bg
-    ink = np.zeros(len(pix), bool)
+    best = np.full(len(pix), -1.0, np.float32)
     for ref in entry.references:
         to_ink = np.float32(ref) - bg
         n2 = np.einsum("ij,ij->i", to_ink, to_ink)
         alpha = np.einsum("ij,ij->i", d, to_ink) / np.maximum(n2, 1.0)
         r = d - alpha[:, None] * to_ink
-        ink |= ((n2 >= UNMIX_MIN_CONTRAST ** 2) & (alpha >= UNMIX_MIN_ALPHA) & (alpha <= UNMIX_MAX_ALPHA)
+        fits = ((n2 >= UNMIX_MIN_CONTRAST ** 2) & (alpha <= UNMIX_MAX_ALPHA)
                 & (np.einsum("ij,ij->i", r, r) <= UNMIX_MAX_RESIDUAL ** 2))
-    return ink
+        best = np.where(fits & (alpha > best), alpha, best)
+    return best
 
 
 def _dash_like(contour: np.ndarray, digit_px: float, wide: bool) -> bool:
@@ -3133,6 +3160,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         parsed.append(parts)
         small += [(region, mark) for mark in parts.marks]
     if rgb is not None:
+        mask = _heads_across_gaps(parsed, small, mask, rgb, others, entry, config)
         parsed += _circles_from_arcs(parsed, rgb, mask, config)
         _join_broken_shafts(parsed, config)
     for parts in parsed:
@@ -3390,6 +3418,127 @@ def _shaft_gap(path: np.ndarray, pts: np.ndarray, hw: float, own: bool) -> tuple
             continue
         return d, piece
     return None
+
+
+# A thin pen's stroke over a busy background may fade out of its colour's mask for a long
+# stretch just short of its head, which is left a digit-sized piece of its own: a headless
+# shaft then points at a small piece across a gap that is still faintly inked.
+HEAD_GAP_MAX_PX = 80.0  # a shaft's head lies at most this far (px) past its end ...
+HEAD_GAP_MAX_DEG = 25.0  # ... its centre within this angle of the way the shaft's end points ...
+HEAD_GAP_MIN_INKED = 0.6  # ... across a gap this share of whose length (px) is faint ink:
+HEAD_GAP_MIN_SHARE = 0.15  # a pixel within HEAD_GAP_SIDE_PX of the line this far from its background to the ink
+HEAD_GAP_SIDE_PX = 2
+HEAD_GAP_DIRECTION_PX = 10.0  # a shaft's end points the way its last this many px (of skeleton) go
+
+
+def _heads_across_gaps(parsed: list[_Parts], small: list[tuple[Region, np.ndarray]], mask: np.ndarray,
+                       rgb: np.ndarray, others: np.ndarray | None, entry: PaletteEntry,
+                       config: KeypointConfig) -> np.ndarray:
+    """Join each headless shaft (a leftover long enough for _headless_warnings) to the small
+    piece of ink (in small: region, crop with a 3 px border) its end points at across a
+    faintly inked gap (see HEAD_GAP_MAX_PX), when the component parsed again with the join
+    drawn in gives one more arrow, headed in that piece, and all it gave before. The parts
+    (in parsed) and the piece (in small) are replaced in place; returns the mask with the
+    joins drawn in (mask itself when there are none)."""
+    for k, parts in enumerate(parsed):
+        shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
+        for pts in [p for p in parts.leftovers if _polyline_length(p) >= shaft]:
+            for piece in (pts, pts[::-1]):
+                for j, target in _head_pieces(piece, small, mask, rgb, others, entry):
+                    joined = mask.copy()
+                    _draw_bridge(joined, piece[-1], target)
+                    again = _parse_joined(joined, piece[-1], rgb, others, entry, config)
+                    if again is not None and _gains_headed_arrow(parts, again, small[j][0]):
+                        parsed[k], mask = again, joined
+                        del small[j]
+                        break
+                if parsed[k] is not parts:
+                    break
+            if parsed[k] is not parts:
+                break
+    return mask
+
+
+def _head_pieces(pts: np.ndarray, small: list[tuple[Region, np.ndarray]], mask: np.ndarray, rgb: np.ndarray,
+                 others: np.ndarray | None, entry: PaletteEntry) -> list[tuple[int, np.ndarray]]:
+    """(index into small, the point, image px, a join from pts' last point reaches) of each
+    small piece of mask that the stroke pts (skeleton, image px) points at across a faintly
+    inked gap past its last point, nearest first; none that lies along the other colours'
+    ink (others; see _hugs): the JPEG fringe of another colour's stroke."""
+    end = pts[-1]
+    back = pts[::-1][np.flatnonzero(_arc_lengths(pts[::-1]) <= HEAD_GAP_DIRECTION_PX)[-1]]
+    forward = _unit(end - back)
+    found = []
+    for j, (region, crop) in enumerate(small):
+        ys, xs = np.nonzero(crop)
+        ink = np.stack([xs + region.x0 - 2.5, ys + region.y0 - 2.5], axis=1)  # pixel centres (the crop has a 3 px border)
+        d = np.hypot(*(ink - end).T)
+        if float(d.min()) > HEAD_GAP_MAX_PX or float(np.dot(_unit(ink.mean(axis=0) - end), forward)) < math.cos(
+                math.radians(HEAD_GAP_MAX_DEG)):
+            continue
+        if _hugs(mask, others, np.array([region.x0, region.y0, region.x1 - region.x0, region.y1 - region.y0])):
+            continue
+        target = _first_on_ray(ink, end, ink.mean(axis=0))
+        gap = float(np.linalg.norm(target - end))
+        if _faintly_inked(rgb, end, target, entry):
+            found.append((gap, j, target))
+    return [(j, target) for _, j, target in sorted(found, key=lambda f: f[0])]
+
+
+def _first_on_ray(ink: np.ndarray, start: np.ndarray, through: np.ndarray) -> np.ndarray:
+    """The first of the points ink (N, 2) that lies within a pixel and a half of the ray
+    from start through the point through (where a join from start aimed at a piece's centre
+    meets its ink: a V's apex, or the stub of shaft before it; a filled head's base), or
+    the ink nearest through where the ray passes them all by."""
+    u = _unit(through - start)
+    along = (ink - start) @ u
+    on = (np.abs((ink - start) @ np.array([-u[1], u[0]])) <= 1.5) & (along > 0)
+    if on.any():
+        return ink[on][int(np.argmin(along[on]))]
+    return ink[int(np.argmin(np.hypot(*(ink - through).T)))]
+
+
+def _faintly_inked(rgb: np.ndarray, a: np.ndarray, b: np.ndarray, entry: PaletteEntry) -> bool:
+    """Whether the straight gap from a to b (image px) is faint ink of the entry's colour
+    along HEAD_GAP_MIN_INKED of it: a pixel within HEAD_GAP_SIDE_PX of the line, at each px,
+    at least HEAD_GAP_MIN_SHARE of the way from its background to the ink (see _ink_share)."""
+    n = int(np.linalg.norm(b - a))
+    if n < 3:
+        return True
+    t = np.linspace(0.0, 1.0, n + 1)[1:-1]
+    u = _unit(b - a)
+    side = np.arange(-HEAD_GAP_SIDE_PX, HEAD_GAP_SIDE_PX + 1)
+    pts = a + t[:, None, None] * (b - a) + side[None, :, None] * np.array([-u[1], u[0]])
+    h, w = rgb.shape[:2]
+    xs = np.clip(pts[..., 0].astype(int), 0, w - 1).ravel()
+    ys = np.clip(pts[..., 1].astype(int), 0, h - 1).ravel()
+    share = _ink_share(rgb[ys, xs].astype(np.float32), _background_around(rgb, ys, xs), entry)
+    return float(np.mean(share.reshape(len(t), len(side)).max(axis=1) >= HEAD_GAP_MIN_SHARE)) >= HEAD_GAP_MIN_INKED
+
+
+def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.ndarray | None,
+                  entry: PaletteEntry, config: KeypointConfig) -> _Parts | None:
+    """The component of mask holding the point at (image px) parsed as _parse_colour parses
+    one, or None where no ink is there."""
+    x, y = int(at[0]), int(at[1])
+    if not mask[y, x]:
+        return None
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    lab = labels[y, x]
+    bx, by, bw, bh = (int(v) for v in stats[lab, :4])
+    comp = cv2.copyMakeBorder((labels[by:by + bh, bx:bx + bw] == lab).astype(np.uint8), 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
+    crop = cv2.copyMakeBorder(rgb[by:by + bh, bx:bx + bw], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
+    near = None if others is None else cv2.copyMakeBorder(others[by:by + bh, bx:bx + bw], 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
+    return parse_component(comp, np.array([bx - 3.0, by - 3.0]), config, crop, near, entry)
+
+
+def _gains_headed_arrow(before: _Parts, after: _Parts, piece: Region) -> bool:
+    """Whether after gives all before gave (as many circles, arrows) and one arrow more,
+    headed in piece."""
+    if len(after.circles) < len(before.circles) or len(after.arrows) <= len(before.arrows):
+        return False
+    return any(piece.x0 - 2 <= a.head[0] <= piece.x1 + 2 and piece.y0 - 2 <= a.head[1] <= piece.y1 + 2
+               for a, _ in after.arrows)
 
 
 HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and this many half-widths is a headless shaft
