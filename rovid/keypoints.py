@@ -3448,7 +3448,7 @@ def _heads_across_gaps(parsed: list[_Parts], small: list[tuple[Region, np.ndarra
                     joined = mask.copy()
                     _draw_bridge(joined, piece[-1], target)
                     again = _parse_joined(joined, piece[-1], rgb, others, entry, config)
-                    if again is not None and _gains_headed_arrow(parts, again, small[j][0]):
+                    if again is not None and _gains_headed_arrow(parts, again, small[j][0], others):
                         parsed[k], mask = again, joined
                         del small[j]
                         break
@@ -3480,7 +3480,7 @@ def _head_pieces(pts: np.ndarray, small: list[tuple[Region, np.ndarray]], mask: 
             continue
         target = _first_on_ray(ink, end, ink.mean(axis=0))
         gap = float(np.linalg.norm(target - end))
-        if _faintly_inked(rgb, end, target, entry):
+        if _faintly_inked(rgb, mask, end, target, entry):
             found.append((gap, j, target))
     return [(j, target) for _, j, target in sorted(found, key=lambda f: f[0])]
 
@@ -3498,10 +3498,11 @@ def _first_on_ray(ink: np.ndarray, start: np.ndarray, through: np.ndarray) -> np
     return ink[int(np.argmin(np.hypot(*(ink - through).T)))]
 
 
-def _faintly_inked(rgb: np.ndarray, a: np.ndarray, b: np.ndarray, entry: PaletteEntry) -> bool:
+def _faintly_inked(rgb: np.ndarray, mask: np.ndarray, a: np.ndarray, b: np.ndarray, entry: PaletteEntry) -> bool:
     """Whether the straight gap from a to b (image px) is faint ink of the entry's colour
     along HEAD_GAP_MIN_INKED of it: a pixel within HEAD_GAP_SIDE_PX of the line, at each px,
-    at least HEAD_GAP_MIN_SHARE of the way from its background to the ink (see _ink_share)."""
+    in the colour's mask or at least HEAD_GAP_MIN_SHARE of the way from its background to
+    the ink (see _ink_share)."""
     n = int(np.linalg.norm(b - a))
     if n < 3:
         return True
@@ -3512,8 +3513,9 @@ def _faintly_inked(rgb: np.ndarray, a: np.ndarray, b: np.ndarray, entry: Palette
     h, w = rgb.shape[:2]
     xs = np.clip(pts[..., 0].astype(int), 0, w - 1).ravel()
     ys = np.clip(pts[..., 1].astype(int), 0, h - 1).ravel()
-    share = _ink_share(rgb[ys, xs].astype(np.float32), _background_around(rgb, ys, xs), entry)
-    return float(np.mean(share.reshape(len(t), len(side)).max(axis=1) >= HEAD_GAP_MIN_SHARE)) >= HEAD_GAP_MIN_INKED
+    inked = (_ink_share(rgb[ys, xs].astype(np.float32), _background_around(rgb, ys, xs), entry) >= HEAD_GAP_MIN_SHARE) | (
+        mask[ys, xs] > 0)
+    return float(np.mean(inked.reshape(len(t), len(side)).any(axis=1))) >= HEAD_GAP_MIN_INKED
 
 
 def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.ndarray | None,
@@ -3532,13 +3534,35 @@ def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.
     return parse_component(comp, np.array([bx - 3.0, by - 3.0]), config, crop, near, entry)
 
 
-def _gains_headed_arrow(before: _Parts, after: _Parts, piece: Region) -> bool:
+HEAD_GAP_BESIDE_PX = 6  # a joined arrow whose shaft runs this near (px) another colour's ink ...
+# ... along more than this share of its points is that ink's JPEG fringe (pink ringing along
+# a green stroke, Loose 12/9: 0.66-0.83), not a stroke along an object of that colour (a blue
+# shaft along a maroon block, Loose 99/20: 0.52)
+HEAD_GAP_MAX_BESIDE = 0.6
+
+
+def _gains_headed_arrow(before: _Parts, after: _Parts, piece: Region, others: np.ndarray | None) -> bool:
     """Whether after gives all before gave (as many circles, arrows) and one arrow more,
-    headed in piece."""
+    headed in piece (within 4 px), whose shaft does not run along the other colours' ink
+    (others: their mask; see HEAD_GAP_BESIDE_PX)."""
     if len(after.circles) < len(before.circles) or len(after.arrows) <= len(before.arrows):
         return False
-    return any(piece.x0 - 2 <= a.head[0] <= piece.x1 + 2 and piece.y0 - 2 <= a.head[1] <= piece.y1 + 2
-               for a, _ in after.arrows)
+    headed = [path for a, path in after.arrows
+              if piece.x0 - 4 <= a.head[0] <= piece.x1 + 4 and piece.y0 - 4 <= a.head[1] <= piece.y1 + 4]
+    return any(others is None or _share_beside(path, others) <= HEAD_GAP_MAX_BESIDE for path in headed)
+
+
+def _share_beside(path: np.ndarray, others: np.ndarray) -> float:
+    """The share of a path's points (image px) lying within HEAD_GAP_BESIDE_PX of ink in
+    others (a full-frame mask)."""
+    h, w = others.shape
+    r = HEAD_GAP_BESIDE_PX
+    x0, y0 = max(0, int(path[:, 0].min()) - r), max(0, int(path[:, 1].min()) - r)
+    x1, y1 = min(w, int(path[:, 0].max()) + r + 1), min(h, int(path[:, 1].max()) + r + 1)
+    near = _dilate_near(np.ascontiguousarray(others[y0:y1, x0:x1]), r)
+    xs = np.clip(path[:, 0].astype(int) - x0, 0, x1 - x0 - 1)
+    ys = np.clip(path[:, 1].astype(int) - y0, 0, y1 - y0 - 1)
+    return float(np.mean(near[ys, xs] > 0))
 
 
 HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and this many half-widths is a headless shaft

@@ -2114,12 +2114,18 @@ def test_a_thin_shafts_head_is_joined_across_a_faintly_inked_gap() -> None:
 
 def test_faint_ink_along_a_gap_is_told_from_bare_background() -> None:
     """_faintly_inked: the faded stretch of _faded_arrow (a third of the way to the ink)
-    is faint ink; the same gap drawn with nothing, or beside the stroke, is not."""
+    is faint ink; the same gap drawn with nothing, or beside the stroke, is not, unless the
+    colour's mask covers it."""
     entry = DEFAULT_PALETTE.entries[1]
     assert entry.name == "blue"
-    assert kp._faintly_inked(_faded_arrow(0.3), np.array([100.5, 299.5]), np.array([100.5, 250.5]), entry)
-    assert not kp._faintly_inked(_faded_arrow(0.0), np.array([100.5, 299.5]), np.array([100.5, 250.5]), entry)
-    assert not kp._faintly_inked(_faded_arrow(0.3), np.array([115.5, 299.5]), np.array([115.5, 250.5]), entry)
+    a, b, aside = np.array([100.5, 299.5]), np.array([100.5, 250.5]), np.array([15.0, 0.0])
+    empty = np.zeros((480, 640), np.uint8)
+    assert kp._faintly_inked(_faded_arrow(0.3), empty, a, b, entry)
+    assert not kp._faintly_inked(_faded_arrow(0.0), empty, a, b, entry)
+    assert not kp._faintly_inked(_faded_arrow(0.3), empty, a + aside, b + aside, entry)
+    inked = empty.copy()
+    inked[250:300, 99:102] = 1  # the colour's mask there counts as ink, whatever the pixels read
+    assert kp._faintly_inked(_faded_arrow(0.0), inked, a, b, entry)
 
 
 def test_a_splits_far_pixels_go_back_where_they_unmix_as_the_ink() -> None:
@@ -2137,16 +2143,26 @@ def test_a_splits_far_pixels_go_back_where_they_unmix_as_the_ink() -> None:
     assert kept[20, 5:15].all() and not kept[20, 25:35].any() and kept.sum() == 10
 
 
-@pytest.mark.parametrize("seed, idx, style", [(34, 47, "geometric"), (25, 17, "loose"), (48, 20, "loose"),
-                                              (92, 5, "loose"), (99, 20, "loose")])
+@pytest.mark.parametrize("seed, idx, style, px", [(34, 47, "geometric", 4.0), (25, 17, "loose", 4.0),
+                                                  (48, 20, "loose", 4.0), (92, 5, "loose", 4.0),
+                                                  (99, 20, "loose", 4.0), (2, 14, "loose", 7.0)])
 def test_benchmark_thin_shafts_head_cut_off_across_a_faint_gap(bench_backgrounds, seed: int, idx: int,
-                                                                style: str) -> None:
+                                                                style: str, px: float) -> None:
     """Thin pens (2-4 px) whose shaft faded out of its colour's mask just short of the head
     (Geometric 34/47: a pink shaft over wood, its filled head 14 px away; Loose 25/17,
-    48/20, 92/5, 99/20: V's 10-30 px past a headless shaft's end), the head left a
-    digit-sized piece: the arrow was lost, its shaft warned about as headless. Joined across
-    the faintly inked gap, every symbol is read, each keypoint within 4 px."""
-    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"HEAD_GAP_MAX_PX": 0.0}, 4.0)
+    48/20, 92/5, 99/20: V's 10-30 px past a headless shaft's end; 2/14: a pale pink V past
+    a dash of its shaft, the gap partly in the mask), the head left a digit-sized piece:
+    the arrow was lost, its shaft warned about as headless. Joined across the faintly inked
+    gap, every symbol is read, each keypoint within px (2/14's V, blurred solid, 6 px)."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"HEAD_GAP_MAX_PX": 0.0}, px)
+
+
+def test_benchmark_fringe_along_another_stroke_is_joined_to_no_head(bench_backgrounds) -> None:
+    """Loose 12/9: pink JPEG ringing along a green stroke over pinkish wood, in pieces, one
+    long enough to be a headless shaft, another ahead of it: joined, they read as a pink
+    arrow (an extra step 3). A joined arrow whose shaft runs within 6 px of another colour's
+    ink along most of its length is that ink's fringe, and is not kept."""
+    _assert_read_only_now(make_case(9, Style.LOOSE, bench_backgrounds, 12), {"HEAD_GAP_MAX_BESIDE": 1.0}, 4.0)
 
 
 @pytest.mark.parametrize("seed, idx, style, px", [(59, 1, "geometric", 15.0), (74, 4, "geometric", 6.0),
