@@ -1603,6 +1603,19 @@ def _circle_confidence(fit: EllipseFit) -> float:
     return float(np.clip(1.0 - fit.residual / 0.25, 0.0, 1.0) * min(1.0, fit.coverage_deg / 340.0))
 
 
+# A tail ring is drawn about 3 pen half-widths in radius (at least 6 px), a circle at least
+# 6.4 (at least 18 px), and the blend widens a frame's pen by up to a half. Over seeds 0-121,
+# 4.2 rather than 4.6 read one more small circle (Geometric 40/43) and lost two (Loose 74/50,
+# 96/26).
+RING_MAX_PX = 13.0  # a loop this small (radius, px) is a tail ring ...
+RING_MAX_HALF_WIDTHS = 4.6  # ... and so is one of at most this many of its pen's half-widths
+
+
+def _ring_max(hw: float) -> float:
+    """The radius (px) below which a loop of a pen of half-width hw (px) is a tail ring, not a circle."""
+    return max(RING_MAX_PX, RING_MAX_HALF_WIDTHS * hw)
+
+
 def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loop]:
     """Closed, unclosed and overshooting circles: single edges, loops, or pairs of edges at a
     node (not at the apex of an open V, whose shaft and curved barb may sweep a ring)."""
@@ -1618,7 +1631,7 @@ def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loo
                 if inc[x] != inc[y]:
                     pts = np.concatenate([g.edges[inc[x]].from_node(n)[::-1], g.edges[inc[y]].from_node(n)])
                     cands.append(({inc[x], inc[y]}, pts, g.edges[inc[x]].length + g.edges[inc[y]].length))
-    ring_max = max(13.0, 4.6 * g.half_width)
+    ring_max = _ring_max(g.half_width)
     loops: list[_Loop] = []
     taken: set[int] = set()
     scored = []
@@ -3251,7 +3264,7 @@ def _broken_circle(pts: np.ndarray, rgb: np.ndarray, mask: np.ndarray, hw: float
     if len(pts) < 8 or not _could_be_arc(pts):
         return None
     fit = fit_ellipse(pts)
-    if (fit is None or fit.residual > 0.13 or fit.radius < max(13.0, 4.6 * hw)
+    if (fit is None or fit.residual > 0.13 or fit.radius < _ring_max(hw)
             or not BROKEN_CIRCLE_MIN_DEG <= fit.coverage_deg < config.min_circle_coverage_deg):
         return None
     (cx, cy), (d1, d2), ang = fit.center, fit.axes, fit.angle_deg
@@ -3322,7 +3335,7 @@ def _circles_from_arcs(parsed: list[_Parts], rgb: np.ndarray, mask: np.ndarray, 
                 fit, pts = more, np.concatenate([pts] + dashes)
             else:
                 dashes = []
-        if fit.radius < max(13.0, 4.6 * hw):
+        if fit.radius < _ring_max(hw):
             continue
         if fit.coverage_deg >= config.min_circle_coverage_deg:
             circle = Circle((float(fit.center[0]), float(fit.center[1])), fit.radius, confidence=_circle_confidence(fit))
@@ -3723,7 +3736,7 @@ def _stroke_role(s: StrokePath, config: KeypointConfig) -> _StrokeRole:
         fit = fit_ellipse(pts)
         if (fit is not None and fit.coverage_deg >= config.min_circle_coverage_deg and fit.residual <= 0.13
                 and arc <= 1.35 * 2 * math.pi * fit.radius):
-            ring = fit.radius < max(13.0, 2.3 * width)
+            ring = fit.radius < _ring_max(width / 2)
             return _StrokeRole("ring" if ring else "circle", s, fit.center, fit)
     tip = _v_stroke_tip(pts, width)
     span = np.ptp(pts, axis=0)
