@@ -3454,22 +3454,29 @@ def _heads_across_gaps(parsed: list[_Parts], small: list[tuple[Region, np.ndarra
     (in parsed) and the piece (in small) are replaced in place; returns the mask with the
     joins drawn in (mask itself when there are none)."""
     for k, parts in enumerate(parsed):
-        shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
-        for pts in [p for p in parts.leftovers if _polyline_length(p) >= shaft]:
-            for piece in (pts, pts[::-1]):
-                for j, target in _head_pieces(piece, small, mask, rgb, others, entry):
-                    joined = mask.copy()
-                    _draw_bridge(joined, piece[-1], target)
-                    again = _parse_joined(joined, piece[-1], rgb, others, entry, config)
-                    if again is not None and _gains_headed_arrow(parts, again, small[j][0], others):
-                        parsed[k], mask = again, joined
-                        del small[j]
-                        break
-                if parsed[k] is not parts:
-                    break
-            if parsed[k] is not parts:
-                break
+        found = _head_join(parts, small, mask, rgb, others, entry, config)
+        if found is not None:
+            parsed[k], mask, j = found
+            del small[j]
     return mask
+
+
+def _head_join(parts: _Parts, small: list[tuple[Region, np.ndarray]], mask: np.ndarray, rgb: np.ndarray,
+               others: np.ndarray | None, entry: PaletteEntry, config: KeypointConfig
+               ) -> tuple[_Parts, np.ndarray, int] | None:
+    """For the first of a component's headless shafts (either end) that a join to a head
+    piece reads (see _heads_across_gaps): the component parsed again, the mask with the join
+    drawn in, and the piece's index in small; else None."""
+    shaft = _headless_min_length(parts, config)
+    for pts in [p for p in parts.leftovers if _polyline_length(p) >= shaft]:
+        for piece in (pts, pts[::-1]):
+            for j, target in _head_pieces(piece, small, mask, rgb, others, entry):
+                joined = mask.copy()
+                _draw_bridge(joined, piece[-1], target)
+                again = _parse_joined(joined, piece[-1], rgb, others, entry, config)
+                if again is not None and _gains_headed_arrow(parts, again, small[j][0], others):
+                    return again, joined, j
+    return None
 
 
 def _head_pieces(pts: np.ndarray, small: list[tuple[Region, np.ndarray]], mask: np.ndarray, rgb: np.ndarray,
@@ -3538,7 +3545,7 @@ def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.
     x, y = int(at[0]), int(at[1])
     if not mask[y, x]:
         return None
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     lab = labels[y, x]
     bx, by, bw, bh = (int(v) for v in stats[lab, :4])
     comp = cv2.copyMakeBorder((labels[by:by + bh, bx:bx + bw] == lab).astype(np.uint8), 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
@@ -3581,14 +3588,19 @@ def _share_beside(path: np.ndarray, others: np.ndarray) -> float:
 HEADLESS_MIN_HALF_WIDTHS = 20.0  # a leftover stroke longer than a digit and this many half-widths is a headless shaft
 
 
-def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
-    """A warning for each leftover stroke of a component long enough to be a shaft: twice a
+def _headless_min_length(parts: _Parts, config: KeypointConfig) -> float:
+    """How long (px) a component's leftover stroke must be to be a headless shaft: twice a
     digit's size, or for a thin pen (whose short arrows are shorter than that) a digit's size
-    and HEADLESS_MIN_HALF_WIDTHS half-widths (px). A component that gave nothing else, whose
-    leftovers are each shorter than that but together as long, gets one warning for them all:
-    drawn strokes tangled past reading (a barb drawn back over the shaft) are not dropped
-    without a word."""
-    shaft = min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
+    and HEADLESS_MIN_HALF_WIDTHS half-widths."""
+    return min(2 * config.digit_max_size_px, max(config.digit_max_size_px, HEADLESS_MIN_HALF_WIDTHS * parts.half_width))
+
+
+def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfig) -> list[KeypointWarning]:
+    """A warning for each leftover stroke of a component long enough to be a shaft (see
+    _headless_min_length). A component that gave nothing else, whose leftovers are each
+    shorter than that but together as long, gets one warning for them all: drawn strokes
+    tangled past reading (a barb drawn back over the shaft) are not dropped without a word."""
+    shaft = _headless_min_length(parts, config)
     lengths = [_polyline_length(pts) for pts in parts.leftovers]
     out = [KeypointWarning("arrow_without_head",
                            f"a {entry.name} stroke {length:.0f} px long has no arrowhead at either end "
