@@ -3495,8 +3495,7 @@ def _head_pieces(pts: np.ndarray, small: list[tuple[Region, np.ndarray]], mask: 
     inked gap past its last point, nearest first; none that lies along the other colours'
     ink (others; see _hugs): the JPEG fringe of another colour's stroke."""
     end = pts[-1]
-    back = pts[::-1][np.flatnonzero(_arc_lengths(pts[::-1]) <= HEAD_GAP_DIRECTION_PX)[-1]]
-    forward = _unit(end - back)
+    forward = -_direction_at(pts[::-1], 0.0, HEAD_GAP_DIRECTION_PX)
     found = []
     for j, (region, crop) in enumerate(small):
         ys, xs = np.nonzero(crop)
