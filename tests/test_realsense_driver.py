@@ -24,8 +24,9 @@ SERIAL = "123456789012"
 
 @pytest.fixture
 def rs() -> Any:
-    return pytest.importorskip("pyrealsense2", reason="pyrealsense2 not installed (pip install 'rovid[hardware]'; "
-                                                      "apt install libusb-1.0-0)")
+    # ImportError, not only ModuleNotFoundError: without libusb the wheel is there but fails to load
+    return pytest.importorskip("pyrealsense2", reason="pyrealsense2 not installed or not loadable (pip install "
+                               "'rovid[hardware]'; apt install libusb-1.0-0)", exc_type=ImportError)
 
 
 @pytest.fixture
