@@ -1397,11 +1397,12 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
     if rgb is not None and hw >= SPECKLE_MIN_HW and (_troubles(parts, config) or (_unread(parts) and hw >= UNREAD_RETRY_MIN_HW)):
         # a stroke across a dull object of its hue, whose speckle clings to it as spurs (or
         # hides the stroke: nothing was read)?
-        clean = drop_dull_speckle(comp, rgb, dt, hw, config.min_ink_area_px)
-        if clean is not comp:
-            alt = _parse_strokes(clean, cv2.distanceTransform(clean, cv2.DIST_L2, 5), hw, offset, config)
+        clean = _despeckled(comp, rgb, dt, hw, config)
+        if clean is not None:
+            alt = _parse_strokes(*clean, offset, config)
             if (_troubles(alt, config), _unread(alt)) < (_troubles(parts, config), _unread(parts)):
                 parts = alt
+                comp, dt, hw = clean
                 parts.half_width = hw
     if rgb is not None and entry is not None:
         _drop_unblended(parts, comp, rgb, offset, entry)
@@ -1412,6 +1413,19 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
         paths += [ink_check.rim_points(np.asarray(c.center) - offset, c.radius) for c in parts.circles]
         parts.path_cues = [ink_check.path_cues(rgb, comp, dt, hw, pts, entry.references) for pts in paths]
     return parts
+
+
+def _despeckled(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float,
+                config: KeypointConfig) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The component without a dull same-hue object's speckle (drop_dull_speckle), its
+    distance transform and its pen's half-width (px), or None when it has no speckle. The
+    half-width is measured again, never smaller: the speckle's thin ridges can outnumber the
+    stroke's (a 14 px pen across a speckled green disc measured 1.5 px, Geometric 17/59)."""
+    clean = drop_dull_speckle(comp, rgb, dt, hw, config.min_ink_area_px)
+    if clean is comp:
+        return None
+    clean_dt = cv2.distanceTransform(clean, cv2.DIST_L2, 5)
+    return clean, clean_dt, max(hw, stroke_half_width(clean, clean_dt))
 
 
 def _drop_unblended(parts: _Parts, comp: np.ndarray, rgb: np.ndarray, offset: np.ndarray, entry: PaletteEntry) -> None:

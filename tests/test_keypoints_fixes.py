@@ -2178,3 +2178,25 @@ def test_benchmark_thin_shaft_leaving_a_same_hue_object_keeps_its_blend(bench_ba
     (59/1's tail, the centre of a ring half on the block, 14.3 px off)."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
                           {"_stroke_blend": _no_blend}, px)
+
+
+def _despeckled_at_old_width(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, config: Any):
+    """kp._despeckled as it was: the speckled component's half-width kept for the clean one."""
+    clean = _DESPECKLED(comp, rgb, dt, hw, config)
+    return None if clean is None else (clean[0], clean[1], hw)
+
+
+_DESPECKLED = kp._despeckled
+
+
+@pytest.mark.parametrize("seed, idx, style, px", [(17, 59, "geometric", 4.0), (49, 17, "loose", 30.0)])
+def test_benchmark_wide_pen_across_speckle_is_parsed_at_its_own_width(bench_backgrounds, seed: int, idx: int,
+                                                                       style: str, px: float) -> None:
+    """Geometric 17/59: a 14 px green circle and rotation arrow touching a dark green clutter
+    disc whose speckle passes the palette's floors; Loose 49/17: an 8 px green arrow out of
+    a green circle across one. The speckle's thin ridges outnumbered the strokes', so the
+    component's pen measured 1.5 px, and parsed again without the speckle at that width the
+    strokes were all blobs: nothing was read. Measured again, and every symbol is read (49/17's
+    head, on the disc's rim, 28 px off)."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
+                          {"_despeckled": _despeckled_at_old_width}, px)
