@@ -3194,7 +3194,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         if rgb is not None and parts.leftovers:
             _close_broken_circles(parts, rgb, mask, config)
         parsed.append(parts)
-        small += [(region, mark) for mark in parts.marks]
+        small += [(_mark_region(mark, x - 3, y - 3), mark) for mark in parts.marks]
     if rgb is not None:
         mask = _heads_across_gaps(parsed, small, mask, rgb, others, entry, config)
         parsed += _circles_from_arcs(parsed, rgb, mask, config)
@@ -3208,6 +3208,9 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         circles += parts.circles
         warnings += parts.warnings
         warnings += _headless_warnings(parts, entry, config)
+    digits = {id(a) for a, path in arrows if _fits_a_digit(path, a)}
+    small += [_traced_mark(path, a, pens.get(id(a), 1.0)) for a, path in arrows if id(a) in digits]
+    arrows = [(a, path) for a, path in arrows if id(a) not in digits]
     symbols = _attach_rotations(arrows, circles)
     rings = [ring for parts in parsed for ring in parts.rings]
     if rings:
@@ -3219,15 +3222,35 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         length = {id(a): _drawn_length(path, mask, pens[id(a)]) for a, path in arrows}
         symbols = [sym for sym in symbols
                    if not isinstance(sym, Arrow) or length[id(sym)] >= _head_length(pens[id(sym)])]
-    digits = {id(a) for a, path in arrows if _fits_a_digit(path, a)}
-    symbols = [sym for sym in symbols if id(sym) not in digits]
     if cues:
         keys = [id(sym) if isinstance(sym, Arrow) else k for k, sym in enumerate(symbols)]  # circles come first
         symbols = [sym for sym, key in zip(symbols, keys) if key not in cues or ink_check.is_ink(cues[key])]
-    arm = _arm_digit(small, symbols)
+    pen = 2.0 * max((parts.half_width for parts in parsed if parts.arrows or parts.circles), default=1.0)
+    arm = _arm_digit(small, symbols, pen)
     if arm is not None:
         symbols = [_with_arm(s, arm) for s in symbols]
     return symbols, warnings
+
+
+def _mark_region(mark: np.ndarray, x: int, y: int) -> Region:
+    """The box (image px) of a mark's ink, the mark a crop whose origin is at (x, y)."""
+    bx, by, bw, bh = cv2.boundingRect(mark)
+    return Region(x + bx, y + by, x + bx + bw, y + by + bh)
+
+
+def _traced_mark(path: np.ndarray, arrow: Arrow, hw: float) -> tuple[Region, np.ndarray]:
+    """A digit read as an arrow (see _fits_a_digit) as a mark: its box (image px) and its
+    stroke drawn again along the path to the tip at the pen's half-width hw, in a crop with
+    a 3 px zero border. Its component held other ink (a same-hue object it touches), which
+    the path leaves out."""
+    pts = np.vstack([path, arrow.head])
+    r = int(math.ceil(hw))
+    x0, y0 = np.floor(pts.min(axis=0)).astype(int) - r
+    x1, y1 = np.ceil(pts.max(axis=0)).astype(int) + r
+    mark = np.zeros((y1 - y0 + 7, x1 - x0 + 7), np.uint8)
+    line = np.round(pts - [x0 - 3, y0 - 3]).astype(np.int32)
+    cv2.polylines(mark, [line], False, 1, thickness=max(1, 2 * r - 1))
+    return _mark_region(mark, x0 - 3, y0 - 3), mark
 
 
 DIGIT_ARROW_MAX_PX = 30.0  # an arrow whose box's diagonal is at most this (px) is the size of a written digit
@@ -3682,17 +3705,46 @@ def _symbol_cues(parts: _Parts, first_circle: int) -> dict[int, np.ndarray]:
     return out
 
 
-def _arm_digit(small: list[tuple[Region, np.ndarray | None]], symbols: list[Symbol]) -> int | None:
-    """The arm number written beside the step's symbols: the first small mark that looks like
-    a pen-drawn 1 or 2 (see digit_shape). comp None means the mark is known to be one pen
-    stroke (vector input) and only its box is judged."""
-    if not symbols:
-        return None
+# A digit names the arm of the symbol it is written beside: its box's centre lies within
+# DIGIT_BESIDE_ARROW_PENS pens + DIGIT_BESIDE_PX of an arrow's path (behind a tail ring or dot),
+# or within DIGIT_BESIDE_CIRCLE_RADII of its radius + DIGIT_BESIDE_CIRCLE_PENS pens +
+# DIGIT_BESIDE_PX of a circle's rim or its rotation arrow (a hand's ellipse reaches past the
+# fitted radius; a rotation arrow runs outside the rim). Over seeds 0-41 of the benchmark,
+# 1,428 of 1,481 marks read as the right digit lie this near a symbol and 57 of 547 read as a
+# wrong one (specks of same-hue objects, far off) do.
+DIGIT_BESIDE_PX = 30.0
+DIGIT_BESIDE_ARROW_PENS = 3.5
+DIGIT_BESIDE_CIRCLE_RADII = 0.4
+DIGIT_BESIDE_CIRCLE_PENS = 4.5
+
+
+def _arm_digit(small: list[tuple[Region, np.ndarray | None]], symbols: list[Symbol], pen: float) -> int | None:
+    """The arm number written beside the step's symbols (drawn with a pen this wide, px): the
+    first small mark beside one of them (see _beside) that looks like a pen-drawn 1 or 2 (see
+    digit_shape). comp None means the mark is known to be one pen stroke (vector input) and
+    only its box is judged."""
     for region, comp in small:
+        if not any(_beside(region, sym, pen) for sym in symbols):
+            continue
         digit = _digit_from_box(region) if comp is None else digit_shape(comp)
         if digit is not None:
             return digit
     return None
+
+
+def _beside(region: Region, sym: Symbol, pen: float) -> bool:
+    """Whether a mark's box (image px) lies beside a symbol drawn with a pen this wide (px)
+    for a digit written there to name its arm (see DIGIT_BESIDE_PX)."""
+    centre = np.array([(region.x0 + region.x1) / 2.0, (region.y0 + region.y1) / 2.0])
+    if isinstance(sym, Arrow):
+        pts = np.array([sym.tail, *sym.waypoints, sym.head], np.float64)
+        return bool(np.min(np.linalg.norm(pts - centre, axis=1)) <= DIGIT_BESIDE_ARROW_PENS * pen + DIGIT_BESIDE_PX)
+    radius = sym.radius
+    if sym.rotation is not None:  # the digit clears the rotation arrow around the circle
+        turn = np.array([sym.rotation.tail, *sym.rotation.waypoints, sym.rotation.head], np.float64)
+        radius = max(radius, float(np.mean(np.linalg.norm(turn - np.asarray(sym.center), axis=1))))
+    rim = abs(float(np.linalg.norm(centre - np.asarray(sym.center))) - radius)
+    return bool(rim <= DIGIT_BESIDE_CIRCLE_RADII * radius + DIGIT_BESIDE_CIRCLE_PENS * pen + DIGIT_BESIDE_PX)
 
 
 def _digit_from_box(region: Region) -> int | None:
@@ -3856,7 +3908,8 @@ def parse_strokes(strokes: list[StrokePath], config: KeypointConfig) -> tuple[li
     symbols = _attach_rotations(arrows, circles)
     small = [(_points_region(r.stroke.points, float(np.max(r.stroke.widths)), 1 << 30, 1 << 30), None)
              for i, r in enumerate(roles) if r.kind == "digit" and i not in claimed and i not in as_shaft]
-    arm = _arm_digit(small, symbols)
+    pen = max((float(np.max(r.stroke.widths)) for r in roles if r.kind != "digit"), default=1.0)
+    arm = _arm_digit(small, symbols, pen)
     if arm is not None:
         symbols = [_with_arm(sym, arm) for sym in symbols]
     return symbols, []

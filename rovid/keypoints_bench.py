@@ -108,6 +108,7 @@ class _Item:
     points: dict[str, np.ndarray]
     path: np.ndarray | None
     confidence: float
+    arm: int | None  # the arm digit (a rotation arrow's: its circle's)
 
 
 def _items(ins: Instruction) -> list[_Item]:
@@ -116,10 +117,10 @@ def _items(ins: Instruction) -> list[_Item]:
         for s in step.symbols:
             arrows = [s] if isinstance(s, Arrow) else ([s.rotation] if s.rotation is not None else [])
             if isinstance(s, Circle):
-                out.append(_Item("circle", step.step, {"center": np.array(s.center)}, None, s.confidence))
+                out.append(_Item("circle", step.step, {"center": np.array(s.center)}, None, s.confidence, s.arm))
             for a in arrows:
                 out.append(_Item("arrow", step.step, {"tail": np.array(a.tail), "head": np.array(a.head)},
-                                 np.array(a.points), a.confidence))
+                                 np.array(a.points), a.confidence, s.arm))
     return out
 
 
@@ -186,6 +187,7 @@ class _Tally:
     n_pred: int = 0
     n_match: int = 0
     n_order_ok: int = 0
+    n_arm_ok: int = 0
     n_cases: int = 0
     n_failed: int = 0
 
@@ -205,6 +207,7 @@ class _Tally:
         self.n_order_ok += pred_steps == [s.step for s in truth.steps]
         matches = _match(t_items, p_items)
         self.n_match += len(matches)
+        self.n_arm_ok += sum(t_items[i].arm == p_items[j].arm for i, j in matches)
         for i, j in matches:
             for k, v in t_items[i].points.items():
                 self.errors[k].append(float(np.linalg.norm(p_items[j].points[k] - v)))
@@ -242,6 +245,7 @@ class _Tally:
             "symbol_recall": round(self.n_match / max(self.n_truth, 1), 4),
             "symbol_precision": round(self.n_match / max(self.n_pred, 1), 4),
             "step_order_accuracy": round(self.n_order_ok / max(self.n_cases, 1), 4),
+            "arm_accuracy": round(self.n_arm_ok / max(self.n_match, 1), 4),
             "images_with_error": self.n_failed,
         }
 

@@ -141,7 +141,7 @@ def run_bench_keypoints(args: argparse.Namespace) -> int:
         print(json.dumps(result))
         return 0
     keys = ("tail_md_px", "head_md_px", "center_md_px", "waypoint_md_px", "map50", "symbol_recall",
-            "symbol_precision", "step_order_accuracy", "images_with_error")
+            "symbol_precision", "step_order_accuracy", "arm_accuracy", "images_with_error")
     print(f"{'metric':<22}{'geometric':>12}{'loose':>12}")
     for k in keys:
         print(f"{k:<22}{_cell(result['geometric'][k]):>12}{_cell(result['loose'][k]):>12}")

@@ -309,7 +309,7 @@ def test_bench_reports_every_metric(capsys) -> None:
     result = run_bench(n=2)
     for style in ("geometric", "loose"):
         assert {"tail_md_px", "head_md_px", "center_md_px", "waypoint_md_px", "map50", "symbol_recall",
-                "symbol_precision", "step_order_accuracy"} <= set(result[style])
+                "symbol_precision", "step_order_accuracy", "arm_accuracy"} <= set(result[style])
     assert result["latency_ms"]["p50"] > 0
     assert run_bench_keypoints(_parse(add_bench_keypoints_parser, ["keypoints", "--n", "1", "--json"])) == 0
     assert "geometric" in json.loads(capsys.readouterr().out)

@@ -21,8 +21,8 @@ import pytest
 import rovid.keypoints as kp
 from rovid import head_tips, ink_check
 from rovid.instruction import (DEFAULT_PALETTE, Arrow, ArrowWithoutHeadError, Circle, ImageFormatError, Instruction,
-                               KeypointError)
-from rovid.keypoints_bench import FORMS, _items, _match, default_backgrounds, make_case, run_bench
+                               KeypointError, Region, Step)
+from rovid.keypoints_bench import FORMS, _items, _match, _Tally, default_backgrounds, make_case, run_bench
 from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
 
 GREEN_BOX = (51, 179, 64)  # a SIMPLER-style green box, inside the green ink's hue family
@@ -1558,15 +1558,16 @@ def test_benchmark_ring_halves_and_notches_are_not_merged_as_barbs(bench_backgro
 
 
 def test_digit_written_across_a_same_hue_box_names_the_arm() -> None:
-    """A flagged "1" drawn across the edge of a green box beside a circle: once the box is
-    split off by colour, what is left is a digit, which names the arm. It was parsed as
-    strokes, and its flag read as a filled head (an arrow of confidence 0.45, arm unset)."""
+    """A flagged "1" drawn across the edge of a green box beside a circle (up and left of
+    it, 30 px off its rim): once the box is split off by colour, what is left is a digit,
+    which names the arm. It was parsed as strokes, and its flag read as a filled head (an
+    arrow of confidence 0.45, arm unset)."""
     bg = _grey()
-    cv2.rectangle(bg, (200, 150), (260, 190), GREEN_BOX, -1)
+    cv2.rectangle(bg, (320, 200), (380, 240), GREEN_BOX, -1)
     sk = draw_sketch(bg, [[CircleSpec((420.0, 300.0), 50.0)]], DrawOptions(stroke_width_px=4.0), seed=3, jpeg_quality=90)
     img = sk.image.copy()
-    for end in ((240, 208), (234, 191)):
-        cv2.line(img, (240, 185), end, (0, 230, 90), 3)
+    for end in ((360, 258), (354, 241)):
+        cv2.line(img, (360, 235), end, (0, 230, 90), 3)
     ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
     (circle,) = kp.extract(cv2.imdecode(jpeg, cv2.IMREAD_UNCHANGED)).steps[0].symbols
     assert isinstance(circle, Circle) and circle.arm == 1
@@ -2200,3 +2201,71 @@ def test_benchmark_wide_pen_across_speckle_is_parsed_at_its_own_width(bench_back
     head, on the disc's rim, 28 px off)."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
                           {"_despeckled": _despeckled_at_old_width}, px)
+
+
+def _circle_with_a_two(at: tuple[float, float] | None) -> np.ndarray:
+    """A green circle (centre 200, 240; radius 40; 4 px pen) on grey with, at `at`, a
+    pen-drawn green "2" 20 px high (3 px pen), as the synthesiser writes arm digits."""
+    sk = draw_sketch(_grey(), [[CircleSpec((200.0, 240.0), 40.0)]], DrawOptions(style=Style.GEOMETRIC), seed=3)
+    img = sk.image.copy()
+    if at is not None:
+        two = (np.array([[0.0, 0.3], [0.15, 0.08], [0.45, 0.0], [0.8, 0.1], [0.9, 0.33], [0.7, 0.6],
+                         [0.0, 1.0], [1.0, 1.0]]) - 0.5) * [12.0, 20.0] + at
+        cv2.polylines(img, [np.round(two).astype(np.int32)], False, (0, 230, 90), 3, cv2.LINE_AA)
+    return img
+
+
+@pytest.mark.parametrize("at, arm", [(None, None), ((160.0, 200.0), 2), ((540.0, 400.0), None), ((200.0, 420.0), None)])
+def test_an_arm_digit_names_the_arm_only_beside_a_symbol(at, arm) -> None:
+    """A "2" written just outside a circle's rim names arm 2; the same "2" far from it
+    (340 px off, or 140 px below its rim) is no arm digit of the circle's: a speck of a
+    same-hue object shaped like one, anywhere in a cluttered frame, named arms of symbols
+    it was nowhere near (718 of the benchmark's passing symbols over seeds 0-121)."""
+    ins = kp.extract(_circle_with_a_two(at))
+    (circle,) = [s for step in ins.steps for s in step.symbols]
+    assert isinstance(circle, Circle) and circle.arm == arm
+
+
+def test_a_digits_reach_follows_the_rotation_arrow_around_its_circle() -> None:
+    """A circle with a rotation arrow has its digit written outside the arrow: beside it,
+    whatever the circle's own rim."""
+    ring = Circle((200.0, 240.0), 40.0, rotation=Arrow((260.0, 240.0), (), (200.0, 300.0)))
+    plain = Circle((200.0, 240.0), 40.0)
+    mark = Region(282, 158, 294, 178)  # 110 px from the centre, 70 px off the circle's rim
+    assert kp._beside(mark, ring, 4.0) and not kp._beside(mark, plain, 4.0)
+
+
+@pytest.mark.parametrize("seed, idx, style", [(37, 59, "geometric"), (40, 17, "loose")])
+def test_benchmark_digit_split_off_an_object_is_placed_by_its_own_ink(bench_backgrounds, seed: int, idx: int,
+                                                                      style: str) -> None:
+    """A "1" touching a same-hue clutter object is split off it as a mark: its place (for
+    whether it lies beside a symbol) is its own ink's box, not the box of the component it
+    was cut from (143 x 184 px in Geometric 37/59). Every symbol reads its arm."""
+    sk = make_case(idx, Style(style), bench_backgrounds, seed)
+    pairs = _all_matched(sk, kp.extract(sk.image))
+    assert all(t.arm == p.arm for t, p in pairs) and {t.arm for t, _ in pairs} == {1, 2}
+
+
+@pytest.mark.parametrize("seed, idx, style, step", [(37, 1, "geometric", 2), (55, 19, "loose", 1)])
+def test_benchmark_digit_read_as_an_arrow_is_no_rotation(bench_backgrounds, seed: int, idx: int, style: str,
+                                                         step: int) -> None:
+    """Geometric 37/1: a blue "2" touching a dark blue sim block below a blue circle, read
+    as a short arrow (its component held the block), was taken as the circle's rotation
+    arrow, an extra symbol (Loose 55/19: a green "1"). An arrow the size of a digit is
+    dropped before rotations are attached, and its traced stroke names the arm of the
+    step's symbols. (37/1's pink arrow still misses its "1", run into its thin tail.)"""
+    sk = make_case(idx, Style(style), bench_backgrounds, seed)
+    pairs = _all_matched(sk, kp.extract(sk.image))
+    assert all(t.arm == p.arm for t, p in pairs if t.step == step)
+
+
+def test_the_benchmark_scores_arm_digits() -> None:
+    """arm_accuracy: the share of matched symbols whose arm is the truth's (a rotation arrow
+    counts with its circle's arm)."""
+    truth = Instruction(640, 480, (Step(1, "green", (Circle((100.0, 100.0), 30.0, arm=2),
+                                                      Arrow((300.0, 300.0), (), (400.0, 300.0), arm=2))),))
+    read = Instruction(640, 480, (Step(1, "green", (Circle((101.0, 100.0), 30.0, arm=2),
+                                                     Arrow((300.0, 301.0), (), (400.0, 300.0)))),))
+    tally = _Tally.new()
+    tally.add(truth, read)
+    assert tally.summary()["arm_accuracy"] == 0.5
