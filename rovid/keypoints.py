@@ -3657,6 +3657,9 @@ def _headless_warnings(parts: _Parts, entry: PaletteEntry, config: KeypointConfi
     return out
 
 
+ROTATION_MAX_RADIAL_SHARE = 0.5  # a rotation runs around its circle: it moves out from it at most this share of its length
+
+
 def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circle]) -> list[Symbol]:
     """Curved arrows that run around a circle at a steady distance become that circle's
     rotation, the longest first: a digit beside the circle, read as a short arrow, must not
@@ -3665,7 +3668,8 @@ def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circ
     for a, (arrow, path) in enumerate(arrows):
         for k, c in enumerate(circles):
             r = np.linalg.norm(path - np.asarray(c.center), axis=1)
-            if c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean():
+            if (c.radius < r.mean() < 3.0 * c.radius + 40 and r.std() < 0.2 * r.mean()
+                    and np.ptp(r) <= ROTATION_MAX_RADIAL_SHARE * _polyline_length(path)):
                 pairs.append((-_polyline_length(path), a, k))
     claimed: dict[int, Arrow] = {}
     taken: set[int] = set()

@@ -103,7 +103,7 @@ def make_case(i: int, style: Style, backgrounds: Sequence[BackgroundSource], see
 class _Item:
     """One scored symbol: its kind, step, keypoints and (for arrows) its full path."""
 
-    kind: str  # "arrow" or "circle"
+    kind: str  # "arrow", "circle" or "rotation" (a circle's rotation arrow: a turn, not a move)
     step: int
     points: dict[str, np.ndarray]
     path: np.ndarray | None
@@ -119,8 +119,9 @@ def _items(ins: Instruction) -> list[_Item]:
             if isinstance(s, Circle):
                 out.append(_Item("circle", step.step, {"center": np.array(s.center)}, None, s.confidence, s.arm))
             for a in arrows:
-                out.append(_Item("arrow", step.step, {"tail": np.array(a.tail), "head": np.array(a.head)},
-                                 np.array(a.points), a.confidence, s.arm))
+                out.append(_Item("rotation" if isinstance(s, Circle) else "arrow", step.step,
+                                 {"tail": np.array(a.tail), "head": np.array(a.head)}, np.array(a.points),
+                                 a.confidence, s.arm))
     return out
 
 

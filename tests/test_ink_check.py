@@ -127,7 +127,10 @@ def test_object_read_as_a_symbol_is_dropped(bench_backgrounds, seed: int, style:
 # Benchmark cases where the face of a blue or green sim block (or a real object of the ink's
 # hue), cut up by a stroke drawn across it, was read as a confident arrow of the ink's step:
 # its colours are no blend of the ink with the ground around it. (seed, style, index)
-UNBLENDED_FACE_CASES = [(0, "loose", 28), (8, "loose", 52), (19, "loose", 16), (42, "geometric", 25)]
+# (Loose 8/52's face, next to a blue circle, read as the circle's rotation; since rotations
+# must run around their circle it is a free arrow shorter than its head, dropped before this
+# check.)
+UNBLENDED_FACE_CASES = [(0, "loose", 28), (19, "loose", 16), (42, "geometric", 25)]
 
 
 @pytest.mark.parametrize("seed,style,index", UNBLENDED_FACE_CASES)

@@ -2269,3 +2269,30 @@ def test_the_benchmark_scores_arm_digits() -> None:
     tally = _Tally.new()
     tally.add(truth, read)
     assert tally.summary()["arm_accuracy"] == 0.5
+
+
+def test_an_arrow_leaving_a_circle_is_no_rotation() -> None:
+    """A short arrow drawn out of a circle's rim (pick at the circle, place at the head)
+    stays an arrow; only one running around the circle (out from it by at most half its
+    length) is the circle's rotation. The radial arrow was taken as a rotation (109 passing
+    benchmark sketches over seeds 0-121: a move read as a turn)."""
+    circle = Circle((200.0, 240.0), 60.0)
+    radial = np.stack([np.linspace(262.0, 305.0, 20), np.linspace(240.0, 246.0, 20)], axis=1)
+    th = np.linspace(0.2, 1.6, 30)
+    around = np.stack([200.0 + 85.0 * np.cos(th), 240.0 + 85.0 * np.sin(th)], axis=1)
+    arrows = [(Arrow(tuple(p[0]), (), tuple(p[-1])), p) for p in (radial, around)]
+    (turned, moved) = kp._attach_rotations(arrows, [circle])
+    assert isinstance(turned, Circle) and turned.rotation is arrows[1][0] and moved is arrows[0][0]
+    (alone, kept) = kp._attach_rotations(arrows[:1], [circle])
+    assert alone.rotation is None and kept is arrows[0][0]
+
+
+def test_the_benchmark_tells_a_rotation_from_an_arrow() -> None:
+    """A circle's rotation arrow read as a free arrow from the circle (or the other way
+    round) is a different instruction: in the benchmark it is no match."""
+    turn = Arrow((260.0, 240.0), (), (200.0, 300.0))
+    truth = Instruction(640, 480, (Step(1, "green", (Circle((200.0, 240.0), 40.0, rotation=turn),)),))
+    read = Instruction(640, 480, (Step(1, "green", (Circle((200.0, 240.0), 40.0), turn)),))
+    t, p = _items(truth), _items(read)
+    assert [i.kind for i in t] == ["circle", "rotation"] and [i.kind for i in p] == ["circle", "arrow"]
+    assert len(_match(t, p)) == 1
