@@ -3712,10 +3712,11 @@ def _symbol_cues(parts: _Parts, first_circle: int) -> dict[int, np.ndarray]:
 # A digit names the arm of the symbol it is written beside: its box's centre lies within
 # DIGIT_BESIDE_ARROW_PENS pens + DIGIT_BESIDE_PX of an arrow's path (behind a tail ring or dot),
 # or within DIGIT_BESIDE_CIRCLE_RADII of its radius + DIGIT_BESIDE_CIRCLE_PENS pens +
-# DIGIT_BESIDE_PX of a circle's rim or its rotation arrow (a hand's ellipse reaches past the
-# fitted radius; a rotation arrow runs outside the rim). Over seeds 0-41 of the benchmark,
-# 1,428 of 1,481 marks read as the right digit lie this near a symbol and 57 of 547 read as a
-# wrong one (specks of same-hue objects, far off) do.
+# DIGIT_BESIDE_PX of a circle's rim (a hand's ellipse reaches past the fitted radius), or of
+# the circle its rotation arrow runs on, outside the rim. When the rule was set (at the drawn
+# pen's width, a rotation's circle from its own rim), over seeds 0-41 of the benchmark 1,428
+# of 1,481 marks read as the right digit lay this near a symbol, and 57 of 547 read as a
+# wrong one (specks of same-hue objects, mostly hundreds of px off) did.
 DIGIT_BESIDE_PX = 30.0
 DIGIT_BESIDE_ARROW_PENS = 3.5
 DIGIT_BESIDE_CIRCLE_RADII = 0.4
