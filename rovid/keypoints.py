@@ -3661,9 +3661,10 @@ ROTATION_MAX_RADIAL_SHARE = 0.5  # a rotation runs around its circle: it moves o
 
 
 def _attach_rotations(arrows: list[tuple[Arrow, np.ndarray]], circles: list[Circle]) -> list[Symbol]:
-    """Curved arrows that run around a circle at a steady distance become that circle's
-    rotation, the longest first: a digit beside the circle, read as a short arrow, must not
-    take the place of the rotation drawn there."""
+    """Curved arrows that run around a circle at a steady distance, moving out from it by
+    at most ROTATION_MAX_RADIAL_SHARE of their length, become that circle's rotation, the
+    longest first: a digit beside the circle, read as a short arrow, must not take the place
+    of the rotation drawn there. An arrow drawn out of the circle's rim stays an arrow."""
     pairs = []
     for a, (arrow, path) in enumerate(arrows):
         for k, c in enumerate(circles):
