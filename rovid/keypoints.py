@@ -3743,12 +3743,12 @@ def _beside(region: Region, sym: Symbol, pen: float) -> bool:
     for a digit written there to name its arm (see DIGIT_BESIDE_PX)."""
     centre = np.array([(region.x0 + region.x1) / 2.0, (region.y0 + region.y1) / 2.0])
     if isinstance(sym, Arrow):
-        pts = np.array([sym.tail, *sym.waypoints, sym.head], np.float64)
-        return bool(np.min(np.linalg.norm(pts - centre, axis=1)) <= DIGIT_BESIDE_ARROW_PENS * pen + DIGIT_BESIDE_PX)
+        reach = DIGIT_BESIDE_ARROW_PENS * pen + DIGIT_BESIDE_PX
+        return bool(np.min(np.linalg.norm(np.asarray(sym.points) - centre, axis=1)) <= reach)
     radius = sym.radius
     if sym.rotation is not None:  # the digit clears the rotation arrow around the circle
-        turn = np.array([sym.rotation.tail, *sym.rotation.waypoints, sym.rotation.head], np.float64)
-        radius = max(radius, float(np.mean(np.linalg.norm(turn - np.asarray(sym.center), axis=1))))
+        turn = np.asarray(sym.rotation.points) - np.asarray(sym.center)
+        radius = max(radius, float(np.mean(np.linalg.norm(turn, axis=1))))
     rim = abs(float(np.linalg.norm(centre - np.asarray(sym.center))) - radius)
     return bool(rim <= DIGIT_BESIDE_CIRCLE_RADII * radius + DIGIT_BESIDE_CIRCLE_PENS * pen + DIGIT_BESIDE_PX)
 
