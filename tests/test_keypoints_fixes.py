@@ -23,7 +23,7 @@ from rovid import head_tips, ink_check
 from rovid.instruction import (DEFAULT_PALETTE, Arrow, ArrowWithoutHeadError, Circle, ImageFormatError, Instruction,
                                KeypointError, Region, Step)
 from rovid.keypoints_bench import FORMS, _items, _match, _Tally, default_backgrounds, make_case, run_bench
-from rovid.sketch_synth import ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
+from rovid.sketch_synth import _DIGITS, ArrowSpec, CircleSpec, DrawOptions, ProceduralClutter, Style, SynthSketch, draw_sketch
 
 GREEN_BOX = (51, 179, 64)  # a SIMPLER-style green box, inside the green ink's hue family
 
@@ -2181,13 +2181,13 @@ def test_benchmark_thin_shaft_leaving_a_same_hue_object_keeps_its_blend(bench_ba
                           {"_stroke_blend": _no_blend}, px)
 
 
+_DESPECKLED = kp._despeckled  # the real one, for the stand-in below while it is patched in
+
+
 def _despeckled_at_old_width(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, config: Any):
     """kp._despeckled as it was: the speckled component's half-width kept for the clean one."""
     clean = _DESPECKLED(comp, rgb, dt, hw, config)
     return None if clean is None else (clean[0], clean[1], hw)
-
-
-_DESPECKLED = kp._despeckled
 
 
 @pytest.mark.parametrize("seed, idx, style, px", [(17, 59, "geometric", 4.0), (49, 17, "loose", 30.0)])
@@ -2209,8 +2209,7 @@ def _circle_with_a_two(at: tuple[float, float] | None) -> np.ndarray:
     sk = draw_sketch(_grey(), [[CircleSpec((200.0, 240.0), 40.0)]], DrawOptions(style=Style.GEOMETRIC), seed=3)
     img = sk.image.copy()
     if at is not None:
-        two = (np.array([[0.0, 0.3], [0.15, 0.08], [0.45, 0.0], [0.8, 0.1], [0.9, 0.33], [0.7, 0.6],
-                         [0.0, 1.0], [1.0, 1.0]]) - 0.5) * [12.0, 20.0] + at
+        two = (_DIGITS[2][0] - 0.5) * [12.0, 20.0] + at
         cv2.polylines(img, [np.round(two).astype(np.int32)], False, (0, 230, 90), 3, cv2.LINE_AA)
     return img
 
