@@ -879,15 +879,25 @@ VIVID_UNMIX_MAX_HW = 1.0  # ... or, for pens this thin (half-width, px), ...
 VIVID_UNMIX_MIN_FRACTION = 0.5  # ... this fraction of them unmix as ink against their background
 
 
-def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: PaletteEntry | None = None) -> bool:
+def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: PaletteEntry | None = None,
+           others: np.ndarray | None = None) -> bool:
     """Whether a component looks like ink rather than part of an object of the ink's hue:
     inks are bright, so the brightest tenth of its stroke centres (the least blended with
     the background, even in a 2-px stroke) must reach INK_MIN_PEAK_VALUE; the edge of a
-    blue bowl or the anti-aliased rim of a red can does not. A pen this thin
-    (VIVID_UNMIX_MAX_HW) over a darker background may not either: it is ink when most of its
-    centres unmix as the entry's ink against the background around them (see _unmix),
-    which an object's rim, a blend of another colour, does not."""
-    centres = np.flatnonzero((dt >= min(hw, float(dt.max()))).ravel())
+    blue bowl or the anti-aliased rim of a red can does not. Centres within FRINGE_REACH_PX
+    of other colours' ink (others: their mask, same crop) count only where there are no
+    others: a dark blue object's strip beside a green stroke is bright only in its blend
+    with the green. A pen this thin (VIVID_UNMIX_MAX_HW) over a darker background may not
+    reach that value either: it is ink when most of its centres unmix as the entry's ink
+    against the background around them (see _unmix), which an object's rim, a blend of
+    another colour, does not."""
+    inner = dt >= min(hw, float(dt.max()))
+    if others is not None and cv2.countNonZero(others):
+        k = 2 * FRINGE_REACH_PX + 1
+        apart = inner & (cv2.dilate(others, np.ones((k, k), np.uint8)) == 0)
+        if apart.any():
+            inner = apart
+    centres = np.flatnonzero(inner.ravel())
     if len(centres) == 0:
         return False
     pix = rgb.reshape(-1, 3)[centres]
@@ -1384,7 +1394,7 @@ def parse_component(comp: np.ndarray, offset: np.ndarray, config: KeypointConfig
     if 2 * hw > config.max_stroke_width_px and not (_partly_stroke(comp, dt, config.max_stroke_width_px)
                                                     or _wide_pen_stroke(comp, hw, config.max_stroke_width_px)):
         return parts  # an object of the ink's hue, not a drawn stroke
-    if rgb is not None and not _vivid(comp, rgb, dt, hw, entry):
+    if rgb is not None and not _vivid(comp, rgb, dt, hw, entry, others):
         return parts  # the rim or shadow of a dull object of the ink's hue
     if rgb is not None and others is not None and _is_fringe(comp, others, rgb, config.palette, entry):
         return parts  # another colour's ink blended with a background of this hue

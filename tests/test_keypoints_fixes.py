@@ -1942,7 +1942,9 @@ def test_an_arrow_no_larger_than_a_digit_is_no_arrow() -> None:
         assert kp._fits_a_digit(path, Arrow((100.0, 100.0), (), (100.0 + w, 100.0 + h))) is small
 
 
-@pytest.mark.parametrize("seed, idx, style", [(111, 5, "geometric"), (76, 17, "geometric"), (94, 23, "geometric"),
+# Geometric 76/17 was here too: its digit-sized arrow, a blue block's strip beside a green
+# stroke, is no longer read at all (_vivid leaves out centres beside other colours' ink).
+@pytest.mark.parametrize("seed, idx, style", [(111, 5, "geometric"), (94, 23, "geometric"),
                                               (57, 35, "loose"), (54, 17, "loose")])
 def test_benchmark_digit_sized_arrow_on_a_same_hue_object_is_dropped(bench_backgrounds, seed: int, idx: int,
                                                                      style: str) -> None:
@@ -2295,3 +2297,33 @@ def test_the_benchmark_tells_a_rotation_from_an_arrow() -> None:
     t, p = _items(truth), _items(read)
     assert [i.kind for i in t] == ["circle", "rotation"] and [i.kind for i in p] == ["circle", "arrow"]
     assert len(_match(t, p)) == 1
+
+
+@pytest.mark.parametrize("seed,index", [(26, 23), (59, 38)])
+def test_dark_blue_strip_beside_a_wide_green_stroke_is_no_blue_arrow(bench_backgrounds, seed: int, index: int) -> None:
+    """Loose seeds 26 and 59: a 13 px green circle or arrow over a dark blue object (HSV value
+    about 0.5) leaves a strip of it beside the stroke, read as a blue arrow (a step the
+    sketch never had) because its blend with the green was bright enough to pass for ink."""
+    sk = make_case(index, Style.LOOSE, bench_backgrounds, seed)
+    ins = kp.extract(sk.image)
+    assert [s.step for s in ins.steps] == [s.step for s in sk.truth.steps] == [1]
+    truth, pred = _items(sk.truth), _items(ins)
+    assert len(_match(truth, pred)) == len(truth) == len(pred)
+
+
+@pytest.mark.parametrize("beside_green,ink", [(False, True), (True, False)])
+def test_only_centres_clear_of_other_ink_show_a_mark_is_vivid(beside_green: bool, ink: bool) -> None:
+    """A thin dark blue strip (value 0.55) along part of whose length a green stroke runs,
+    its pixels there a bright blend with the green: vivid by those alone, and not once they
+    are left out (others given). With no other ink about, the same bright pixels count."""
+    rgb = np.tile(np.array([150, 95, 60], np.uint8), (40, 60, 1))
+    comp = np.zeros((40, 60), np.uint8)
+    comp[14:16, 5:55] = 1
+    rgb[comp > 0] = (25, 67, 139)
+    rgb[15, 5:35] = (12, 190, 120)  # the strip's blend with the green stroke below it
+    others = np.zeros_like(comp)
+    others[16:22, 5:35] = 1
+    rgb[others > 0] = (0, 230, 90)
+    dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
+    hw = kp.stroke_half_width(comp, dt)
+    assert kp._vivid(comp, rgb, dt, hw, DEFAULT_PALETTE.entry("blue"), others if beside_green else None) is ink
