@@ -885,9 +885,9 @@ def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: 
     inks are bright, so the brightest tenth of its stroke centres (the least blended with
     the background, even in a 2-px stroke) must reach INK_MIN_PEAK_VALUE; the edge of a
     blue bowl or the anti-aliased rim of a red can does not. Centres within FRINGE_REACH_PX
-    of other colours' ink (others: their mask, same crop) count only where there are no
-    others: a dark blue object's strip beside a green stroke is bright only in its blend
-    with the green. A pen this thin (VIVID_UNMIX_MAX_HW) over a darker background may not
+    of other colours' ink (others: their mask, same crop) count only when all of them lie
+    that near it: a dark blue object's strip beside a green stroke is bright only in its
+    blend with the green. A pen this thin (VIVID_UNMIX_MAX_HW) over a darker background may not
     reach that value either: it is ink when most of its centres unmix as the entry's ink
     against the background around them (see _unmix), which an object's rim, a blend of
     another colour, does not."""
