@@ -893,8 +893,7 @@ def _vivid(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: float, entry: 
     another colour, does not."""
     inner = dt >= min(hw, float(dt.max()))
     if others is not None and cv2.countNonZero(others):
-        k = 2 * FRINGE_REACH_PX + 1
-        apart = inner & (cv2.dilate(others, np.ones((k, k), np.uint8)) == 0)
+        apart = inner & (_within_reach(others) == 0)
         if apart.any():
             inner = apart
     centres = np.flatnonzero(inner.ravel())
@@ -2655,8 +2654,7 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
     colours' masks) and rgb are the same crop."""
     if not cv2.countNonZero(others) or not _lies_beside(comp, others, FRINGE_MIN_FRACTION):
         return False
-    k = 2 * FRINGE_REACH_PX + 1
-    hugged = (others & cv2.dilate(comp, np.ones((k, k), np.uint8))) > 0
+    hugged = (others & _within_reach(comp)) > 0
     pix = rgb.astype(np.int16)
     chroma = pix.max(axis=2) - pix.min(axis=2)
     if float(np.median(chroma[comp > 0])) < float(np.median(chroma[hugged])) - FRINGE_CHROMA_MARGIN:
@@ -2672,9 +2670,14 @@ def _is_fringe(comp: np.ndarray, others: np.ndarray, rgb: np.ndarray, palette: P
 def _lies_beside(comp: np.ndarray, others: np.ndarray, share: float) -> bool:
     """Whether at least this share of a mark's pixels lie within FRINGE_REACH_PX of other
     ink (comp and others: 0/1 masks of the same crop)."""
-    k = 2 * FRINGE_REACH_PX + 1
     n = cv2.countNonZero(comp)
-    return n > 0 and cv2.countNonZero(comp & cv2.dilate(others, np.ones((k, k), np.uint8))) >= share * n
+    return n > 0 and cv2.countNonZero(comp & _within_reach(others)) >= share * n
+
+
+def _within_reach(mask: np.ndarray) -> np.ndarray:
+    """The 0/1 mask of pixels within FRINGE_REACH_PX (a square's reach) of the mask's ink."""
+    k = 2 * FRINGE_REACH_PX + 1
+    return cv2.dilate(mask, np.ones((k, k), np.uint8))
 
 
 SLIVER_MAX_HW = 1.0  # a mark this thin (half-width, px) ...
