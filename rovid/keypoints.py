@@ -758,9 +758,9 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
     rho = max(3.0, 2.0 * hw + 1.5)
     core = (dt > rho).astype(np.uint8)
-    if cv2.countNonZero(core) < 12:
-        return comp
     k = int(math.ceil(rho)) + 2
+    if cv2.countNonZero(core) < 12:
+        return _split_off_face(comp, rgb, dt, k, entry)
     near_core = _dilate_near(core, k)
     thin = (comp > 0) & (near_core == 0) & (dt >= hw)  # stroke centres: the least blended ink
     obj = np.median(rgb[core > 0], axis=0).astype(np.float32)  # (medians of 8-bit levels are exact in float32)
@@ -775,18 +775,15 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
         # be a head's (the thin parts its shaft, a little more blended): it is an object's
         # only when the thin parts are its colour, not the shaft's
         inner = rgb[(comp > 0) & (dt >= 1.5)]  # 8-bit levels (their medians are exact in float32)
-        hi = inner.max(axis=1)
-        chroma = hi - inner.min(axis=1)
-        if len(chroma) >= 12:
-            top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
-            ink = np.median(inner[chroma >= top], axis=0).astype(np.float32)
-        bright = inner[hi >= INK_MIN_PEAK_VALUE * 255]
+        if len(inner) >= 12:
+            ink = _most_vivid(inner)
+        bright = inner[inner.max(axis=1) >= INK_MIN_PEAK_VALUE * 255]
         if not _apart(obj, ink) and float(obj.max()) < INK_MIN_PEAK_VALUE * 255 and len(bright) >= 12:
             # a dull object far bigger than the strokes on it (fewer than a tenth of its
             # pixels): the ink is what is as bright as ink is (see _vivid)
             ink = np.median(bright, axis=0).astype(np.float32)
     if not _apart(obj, ink):
-        return comp
+        return _split_off_face(comp, rgb, dt, k, entry)
     inks = [ink]
     own = _ink_coloured_cores(core, rgb, ink)
     if own is not None:  # a filled head or a dot beside the object: the object is the rest
@@ -806,6 +803,68 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     if entry is not None:
         kept |= _stroke_blend(removed & (near_core == 0), rgb, entry)
     return cv2.morphologyEx(kept, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) if hw >= 1.5 else kept
+
+
+def _most_vivid(pix: np.ndarray) -> np.ndarray:
+    """The median colour (float32 RGB) of the most vivid (highest-chroma) tenth of pixels
+    (N x 3, 8-bit levels): the least blended ink among them."""
+    chroma = pix.max(axis=1).astype(np.int16) - pix.min(axis=1)
+    top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
+    return np.median(pix[chroma >= top], axis=0).astype(np.float32)
+
+
+FACE_MIN_DEPTH_PX = 2.5  # a face's pixels lie this deep (px) in its component, clear of the blend along its rim
+FACE_MIN_PX = 100  # a flat face shows at least this many of them ...
+FACE_MAX_SPREAD = 10.0  # ... all of one colour: their median deviation from it, largest channel (8-bit levels)
+FACE_MAX_PIECE_PX = 12  # a split that leaves more than one piece smaller than this has cut a textured object up
+
+
+def _split_off_face(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, k: int, entry: PaletteEntry | None) -> np.ndarray:
+    """The component without the flat face of a same-hue object that its strokes touch, where
+    the thick parts did not show the object (separate_objects_by_colour): a sim block's lit
+    top face is thinner than the filled head run into it, or than a wide pen's stroke.
+
+    The face is the largest connected set of the component's deep pixels (FACE_MIN_DEPTH_PX)
+    that are _apart from the ink's colour (that of its most vivid tenth), at least FACE_MIN_PX
+    of them and of one colour (FACE_MAX_SPREAD), further than the ink from the entry's
+    reference colours where it is given. Within k px of the face, the pixels nearer its colour
+    than the ink's go, and so do pieces left wholly within that reach (the object's own bits
+    nearer the ink's colour). The component comes back as it is when there is no such face,
+    or when the split leaves more than one piece smaller than FACE_MAX_PIECE_PX: the object
+    was textured, not flat, and its remains would cling to the strokes as spurs.
+    """
+    inner = (comp > 0) & (dt >= FACE_MIN_DEPTH_PX)
+    pix = rgb[inner]
+    if len(pix) < FACE_MIN_PX:
+        return comp
+    ink = _most_vivid(pix)
+    dull = (np.linalg.norm(pix.astype(np.float32) - ink, axis=1) >= INK_OBJECT_RGB_DISTANCE) & _duller_than(pix, ink)
+    candidates = np.zeros(comp.shape, np.uint8)
+    ys, xs = np.nonzero(inner)
+    candidates[ys[dull], xs[dull]] = 1
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(candidates, connectivity=8)
+    if n < 2 or stats[1:, cv2.CC_STAT_AREA].max() < FACE_MIN_PX:
+        return comp
+    face = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    colours = rgb[face].astype(np.float32)
+    obj = np.median(colours, axis=0)
+    if float(np.median(np.abs(colours - obj).max(axis=1))) > FACE_MAX_SPREAD or not _apart(obj, ink):
+        return comp
+    if entry is not None:
+        refs = np.asarray(entry.references, np.float32)
+        if np.linalg.norm(refs - obj, axis=1).min() <= np.linalg.norm(refs - ink, axis=1).min():
+            return comp  # the "ink" is an object more vivid than the pen's blend (a deep blue block)
+    near = _dilate_near(face.astype(np.uint8), k) > 0
+    ys, xs = np.nonzero(near & (comp > 0))
+    pixels = rgb[ys, xs].astype(np.float32)
+    nearer_obj = np.linalg.norm(pixels - ink, axis=1) >= np.linalg.norm(pixels - obj, axis=1)
+    kept = comp.copy()
+    kept[ys[nearer_obj], xs[nearer_obj]] = 0
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(kept, connectivity=8)
+    if np.count_nonzero(stats[1:, cv2.CC_STAT_AREA] < FACE_MAX_PIECE_PX) > 1:
+        return comp
+    reaching = np.unique(labels[(kept > 0) & ~near])
+    return np.isin(labels, reaching[reaching > 0]).astype(np.uint8)
 
 
 def _stroke_blend(far: np.ndarray, rgb: np.ndarray, entry: PaletteEntry) -> np.ndarray:
@@ -924,11 +983,16 @@ def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
     """Whether an RGB colour is darker or less saturated than the ink's: objects in room
     light are (a deep blue block under a blue pen is darker, if not duller); a head seen
     against the blended edges of a thin shaft is not."""
-    def sv(c: np.ndarray) -> tuple[float, float]:
-        hi, lo = float(c.max()), float(c.min())
-        return (hi - lo) / max(hi, 1.0), hi
-    (s_obj, v_obj), (s_ink, v_ink) = sv(obj), sv(ink)
-    return v_obj < v_ink - OBJECT_DARKER_LEVELS or s_obj < s_ink - OBJECT_DULLER_SATURATION
+    return bool(_duller_than(np.asarray(obj)[None], ink)[0])
+
+
+def _duller_than(pix: np.ndarray, ink: np.ndarray) -> np.ndarray:
+    """_duller for each row of pix (N x 3 RGB, 8-bit levels): a boolean array."""
+    hi = pix.max(axis=1).astype(np.float32)
+    sat = (hi - pix.min(axis=1)) / np.maximum(hi, 1.0)
+    v_ink = float(np.max(ink))
+    s_ink = (v_ink - float(np.min(ink))) / max(v_ink, 1.0)
+    return (hi < v_ink - OBJECT_DARKER_LEVELS) | (sat < s_ink - OBJECT_DULLER_SATURATION)
 
 
 def build_graph(comp: np.ndarray, hw: float, blobs: bool = True, dt: np.ndarray | None = None,
