@@ -808,7 +808,8 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
 def _most_vivid(pix: np.ndarray) -> np.ndarray:
     """The median colour (float32 RGB) of the most vivid (highest-chroma) tenth of pixels
     (N x 3, 8-bit levels): the least blended ink among them."""
-    chroma = pix.max(axis=1).astype(np.int16) - pix.min(axis=1)
+    hi, lo = _channel_range(pix)
+    chroma = hi - lo
     top = np.partition(chroma, int(0.9 * (len(chroma) - 1)))[int(0.9 * (len(chroma) - 1))]
     return np.median(pix[chroma >= top], axis=0).astype(np.float32)
 
@@ -833,14 +834,18 @@ def _split_off_face(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, k: int, e
     or when the split leaves more than one piece smaller than FACE_MAX_PIECE_PX: the object
     was textured, not flat, and its remains would cling to the strokes as spurs.
     """
-    inner = (comp > 0) & (dt >= FACE_MIN_DEPTH_PX)
-    pix = rgb[inner]
-    if len(pix) < FACE_MIN_PX:
+    ys, xs = np.nonzero((comp > 0) & (dt >= FACE_MIN_DEPTH_PX))
+    if len(ys) < FACE_MIN_PX:
         return comp
+    pix = rgb[ys, xs]
     ink = _most_vivid(pix)
-    dull = (np.linalg.norm(pix.astype(np.float32) - ink, axis=1) >= INK_OBJECT_RGB_DISTANCE) & _duller_than(pix, ink)
+    duller = np.flatnonzero(_duller_than(pix, ink))
+    if len(duller) < FACE_MIN_PX:
+        return comp
+    dull = duller[np.linalg.norm(pix[duller].astype(np.float32) - ink, axis=1) >= INK_OBJECT_RGB_DISTANCE]
+    if len(dull) < FACE_MIN_PX:
+        return comp
     candidates = np.zeros(comp.shape, np.uint8)
-    ys, xs = np.nonzero(inner)
     candidates[ys[dull], xs[dull]] = 1
     n, labels, stats, _ = cv2.connectedComponentsWithStats(candidates, connectivity=8)
     if n < 2 or stats[1:, cv2.CC_STAT_AREA].max() < FACE_MIN_PX:
@@ -979,6 +984,13 @@ OBJECT_DARKER_LEVELS = 15.0  # an object is at least this much darker (8-bit HSV
 OBJECT_DULLER_SATURATION = 0.15  # ... or at least this much less saturated
 
 
+def _channel_range(pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The largest and smallest channel of each row of pix (N x 3 RGB), as two arrays of its
+    dtype (taken channel by channel: several times faster than max and min along rows)."""
+    r, g, b = pix[:, 0], pix[:, 1], pix[:, 2]
+    return np.maximum(np.maximum(r, g), b), np.minimum(np.minimum(r, g), b)
+
+
 def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
     """Whether an RGB colour is darker or less saturated than the ink's: objects in room
     light are (a deep blue block under a blue pen is darker, if not duller); a head seen
@@ -988,8 +1000,9 @@ def _duller(obj: np.ndarray, ink: np.ndarray) -> bool:
 
 def _duller_than(pix: np.ndarray, ink: np.ndarray) -> np.ndarray:
     """_duller for each row of pix (N x 3 RGB, 8-bit levels): a boolean array."""
-    hi = pix.max(axis=1).astype(np.float32)
-    sat = (hi - pix.min(axis=1)) / np.maximum(hi, 1.0)
+    hi, lo = _channel_range(pix)
+    hi = hi.astype(np.float32)
+    sat = (hi - lo) / np.maximum(hi, 1.0)
     v_ink = float(np.max(ink))
     s_ink = (v_ink - float(np.min(ink))) / max(v_ink, 1.0)
     return (hi < v_ink - OBJECT_DARKER_LEVELS) | (sat < s_ink - OBJECT_DULLER_SATURATION)
