@@ -747,13 +747,15 @@ def separate_objects_by_colour(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray
     colour of the thick parts differs from that of the stroke centres (or, where those are
     the object's own edges, from the component's most vivid tenth) and is duller, every
     pixel goes to the nearer of the two colours and the ink's are kept, unless most of what
-    that takes away lies away from the thick parts (OBJECT_MAX_FAR_FRACTION); otherwise the
-    component is returned as it is. Where some thick parts are of the ink's colour (a filled
-    head beside a block the tail touches: see _ink_coloured_cores), the object's colour is
-    that of the others, and a pixel nearer the colour of those parts is ink too: the blend
-    of a thin shaft may lie nearer the object than the head does. Given the ink's palette
-    entry, what the split takes away from the thick parts goes back where it unmixes as the
-    ink (see _stroke_blend). max_half_width caps hw: a big object swamps its estimate.
+    that takes away lies away from the thick parts (OBJECT_MAX_FAR_FRACTION). Where there
+    are no thick parts, or they are the ink's colour, a flat face of the object may still be
+    split off (_split_off_face); otherwise the component is returned as it is. Where some
+    thick parts are of the ink's colour (a filled head beside a block the tail touches: see
+    _ink_coloured_cores), the object's colour is that of the others, and a pixel nearer the
+    colour of those parts is ink too: the blend of a thin shaft may lie nearer the object
+    than the head does. Given the ink's palette entry, what the split takes away from the
+    thick parts goes back where it unmixes as the ink (see _stroke_blend). max_half_width
+    caps hw: a big object swamps its estimate.
     """
     hw = min(hw, max_half_width)  # an object's bulk can swamp the strokes' width estimate
     rho = max(3.0, 2.0 * hw + 1.5)
