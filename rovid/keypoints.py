@@ -1749,6 +1749,8 @@ def _find_loops(g: Graph, comp: np.ndarray, config: KeypointConfig) -> list[_Loo
                 slack = BLOB_RING_COVERAGE_SLACK_DEG
             elif (rim := _thick_rim(g, edges)) is not None:
                 fit = replace(fit, coverage_deg=_coverage_with(fit, pts, g.nodes[rim].blob))
+        if not slack and fit.coverage_deg < config.min_circle_coverage_deg and _open_ends(g, edges, fit):
+            slack = OPEN_RING_COVERAGE_SLACK_DEG
         if fit.coverage_deg < config.min_circle_coverage_deg - slack:
             continue
         scored.append((fit.coverage_deg - 100 * fit.residual - 0.01 * len(edges), edges, fit))
@@ -1777,6 +1779,9 @@ def _loop_fit(pts: np.ndarray, arc: float, hw: float) -> EllipseFit | None:
 # A tail ring whose skeleton closes on a thick node (where the shaft and a barb run into it)
 # loses the node's stretch of rim to the blob: it may sweep this many degrees less.
 BLOB_RING_COVERAGE_SLACK_DEG = 40.0
+# A tail ring or circle drawn not quite closed, or with a stretch lost to its blend, forks
+# off the shaft's end as two free arcs (Loose 3/38: 240 degrees): it may sweep this many less.
+OPEN_RING_COVERAGE_SLACK_DEG = 70.0
 
 
 LOOP_START_MIN_SHAFT = 1.0  # a stroke leaving a loop it started with runs on at least this many head lengths
@@ -1839,6 +1844,24 @@ def _closes_on_blob(g: Graph, edges: set[int]) -> bool:
         return False
     e = g.edges[next(iter(edges))]
     return e.a == e.b and g.nodes[e.a].kind == "blob"
+
+
+def _open_ends(g: Graph, edges: set[int], fit: EllipseFit) -> bool:
+    """Whether the candidate (fitted by fit) is two edges forking, each to a free end, off
+    the end of a third that runs away from it (its far end beyond twice the radius) at a
+    node that nothing else touches: a shaft leaving a ring or circle not drawn closed."""
+    if len(edges) != 2:
+        return False
+    a, b = (g.edges[i] for i in edges)
+    shared = {a.a, a.b} & {b.a, b.b}
+    if len(shared) != 1 or a.a == a.b or b.a == b.b:
+        return False
+    fork = next(iter(shared))
+    rest = [i for i in g.incident(fork) if i not in edges]
+    if len(rest) != 1 or not all(g.nodes[n].kind == "end" for n in ({a.a, a.b} | {b.a, b.b}) - shared):
+        return False
+    far = g.nodes[g.other(rest[0], fork)].xy
+    return float(np.hypot(*(far - fit.center))) > 2.0 * fit.radius
 
 
 def _thick_rim(g: Graph, edges: set[int]) -> int | None:
@@ -3686,7 +3709,10 @@ def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.
     lab = labels[y, x]
     bx, by, bw, bh = (int(v) for v in stats[lab, :4])
     comp = cv2.copyMakeBorder((labels[by:by + bh, bx:bx + bw] == lab).astype(np.uint8), 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
-    return _parse_boxed(comp, (bx, by, bw, bh), config, rgb, others, entry)
+    parts = _parse_boxed(comp, (bx, by, bw, bh), config, rgb, others, entry)
+    if parts.leftovers:
+        _close_broken_circles(parts, rgb, mask, config)
+    return parts
 
 
 HEAD_GAP_BESIDE_PX = 6  # a joined arrow whose shaft runs this near (px) another colour's ink ...
@@ -3694,6 +3720,10 @@ HEAD_GAP_BESIDE_PX = 6  # a joined arrow whose shaft runs this near (px) another
 # a green stroke, Loose 12/9: 0.66-0.83), not a stroke along an object of that colour (a blue
 # shaft along a maroon block, Loose 99/20: 0.52)
 HEAD_GAP_MAX_BESIDE = 0.6
+# Other colours' ink in pieces smaller than this (px) is speckle: the JPEG ringing around the
+# joined stroke itself (pink flecks along a thin blue stroke over wood, Loose 76/12: 0.98 of
+# its points beside them), not a stroke it could be the fringe of.
+HEAD_GAP_SPECKLE_MAX_PX = 20
 
 
 def _gains_headed_arrow(before: _Parts, after: _Parts, piece: Region, others: np.ndarray | None) -> bool:
@@ -3709,12 +3739,16 @@ def _gains_headed_arrow(before: _Parts, after: _Parts, piece: Region, others: np
 
 def _share_beside(path: np.ndarray, others: np.ndarray) -> float:
     """The share of a path's points (image px) lying within HEAD_GAP_BESIDE_PX of ink in
-    others (a full-frame mask)."""
+    others (a full-frame mask) that is not speckle (see HEAD_GAP_SPECKLE_MAX_PX)."""
     h, w = others.shape
     r = HEAD_GAP_BESIDE_PX
     x0, y0 = max(0, int(path[:, 0].min()) - r), max(0, int(path[:, 1].min()) - r)
     x1, y1 = min(w, int(path[:, 0].max()) + r + 1), min(h, int(path[:, 1].max()) + r + 1)
-    near = _dilate_near(np.ascontiguousarray(others[y0:y1, x0:x1]), r)
+    crop = np.ascontiguousarray(others[y0:y1, x0:x1])
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= HEAD_GAP_SPECKLE_MAX_PX
+    big[0] = False
+    near = _dilate_near(big[labels].view(np.uint8), r)
     xs = np.clip(path[:, 0].astype(int) - x0, 0, x1 - x0 - 1)
     ys = np.clip(path[:, 1].astype(int) - y0, 0, y1 - y0 - 1)
     return float(np.mean(near[ys, xs] > 0))

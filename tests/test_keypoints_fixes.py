@@ -1672,9 +1672,10 @@ def test_benchmark_thin_pens_dashes_that_jpeg_thickened_seed_the_unmixing(bench_
     length seeded the growth through unmixed ink, so a shaft stayed broken (a head lost, or
     a piece read as an arrow of its own). From 3.5 (UNMIX_MAX_DASH_WIDTH_PX) every symbol
     is read, each keypoint within 5 px."""
-    # (3 px dashes alone also read 84/13: see below)
+    # (3 px dashes alone also read 84/13: see below; an open tail ring, read since, reads 8/4)
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed),
-                          {"UNMIX_MAX_DASH_WIDTH_PX": 2.5, "UNMIX_MIN_DASH_PX": 4}, 5.0)
+                          {"UNMIX_MAX_DASH_WIDTH_PX": 2.5, "UNMIX_MIN_DASH_PX": 4,
+                           "OPEN_RING_COVERAGE_SLACK_DEG": 0.0}, 5.0)
 
 
 def test_benchmark_thin_pens_three_pixel_dashes_seed_the_unmixing(bench_backgrounds) -> None:
@@ -2382,3 +2383,111 @@ def test_a_flat_face_of_the_inks_hue_is_split_off_a_stroke() -> None:
     comp, rgb, _ = _stroke_on_a_face(textured)
     dt = cv2.distanceTransform(comp, cv2.DIST_L2, 5)
     assert kp.separate_objects_by_colour(comp, rgb, dt, kp.stroke_half_width(comp, dt), 9.0, entry) is comp
+
+
+def _open_ring_arrow(open_deg: float, ring_radius: int) -> np.ndarray:
+    """A sketch layer: a 3 px blue arrow, V head at (100, 30), its shaft down to (100, 150)
+    and a ring of ring_radius px below it drawn all but open_deg degrees round, the gap
+    facing away from the shaft."""
+    layer = np.zeros((200, 200, 4), np.uint8)
+    ink = (30, 110, 230, 255)
+    cv2.line(layer, (100, 150), (100, 30), ink, 3)
+    cv2.line(layer, (100, 30), (88, 45), ink, 3)
+    cv2.line(layer, (100, 30), (112, 45), ink, 3)
+    half = (360.0 - open_deg) / 2  # degrees of rim drawn either side of the shaft's join
+    cv2.ellipse(layer, (100, 150 + ring_radius), (ring_radius, ring_radius), 0, -90 - half, -90 + half, ink, 3)
+    return layer
+
+
+@pytest.mark.parametrize("ring_radius", [8, 25])
+def test_a_ring_or_circle_drawn_open_at_a_shafts_end_is_the_tail(ring_radius: int) -> None:
+    """A tail ring (8 px) or circle (25 px) drawn 270 degrees round forks off the shaft's
+    end as two free arcs, short of a circle's 290 degrees: the shaft's trace met a fork it
+    could not follow and gave up (Loose 3/38, 76/12). Two free arcs off a shaft running away
+    from them are a loop not drawn closed: the arrow is read, its tail the ring's centre or
+    the circle's rim, and the circle is read too."""
+    layer = _open_ring_arrow(90.0, ring_radius)
+    with mock.patch.object(kp, "OPEN_RING_COVERAGE_SLACK_DEG", 0.0):
+        with pytest.raises(KeypointError):
+            kp.extract(layer)
+    symbols = kp.extract(layer).steps[0].symbols
+    arrow = next(s for s in symbols if isinstance(s, Arrow))
+    assert np.hypot(arrow.head[0] - 100, arrow.head[1] - 30) < 4.0
+    tail = (100, 150 + ring_radius) if ring_radius < kp.RING_MAX_PX else (100, 150)
+    assert np.hypot(arrow.tail[0] - tail[0], arrow.tail[1] - tail[1]) < 4.0
+    circles = [s for s in symbols if isinstance(s, Circle)]
+    assert len(circles) == (ring_radius >= kp.RING_MAX_PX)
+
+
+
+def _fork_graph(third_end: tuple[float, float], extra_stub: bool) -> tuple[kp.Graph, kp.EllipseFit]:
+    """Two free arcs of an 8 px ring round (100, 108), forking at (100, 100), a third edge
+    from the fork to third_end, and (extra_stub) a fourth, short one; with the arcs' fit."""
+    th = np.radians(np.arange(0, 121, 5))
+    left = np.stack([100 - 8 * np.sin(th), 108 - 8 * np.cos(th)], axis=1)
+    right = np.stack([100 + 8 * np.sin(th), 108 - 8 * np.cos(th)], axis=1)
+    nodes = [kp.Node("junction", np.array([100.0, 100.0])), kp.Node("end", left[-1]), kp.Node("end", right[-1]),
+             kp.Node("end", np.array(third_end)), kp.Node("end", np.array([100.0, 94.0]))]
+    edges = [kp.Edge(0, 1, left), kp.Edge(0, 2, right),
+             kp.Edge(0, 3, np.linspace([100.0, 100.0], third_end, 40))]
+    if extra_stub:
+        edges.append(kp.Edge(0, 4, np.linspace([100.0, 100.0], [100.0, 94.0], 7)))
+    fit = kp.fit_ellipse(np.concatenate([left[::-1], right]))
+    return kp.Graph(nodes, edges, 1.0), fit
+
+
+def test_an_open_ring_is_two_free_arcs_off_a_stroke_running_away() -> None:
+    """The fork reads as a loop not drawn closed only where exactly one other stroke leaves
+    it, and runs away from the arcs: not where it ends within them, nor where a fourth
+    stroke meets it (a wide pen's V, whose apex stub, barb and bent shaft fork so: Loose
+    106/28 read as an open ring and lost its arrow when any third stroke would do)."""
+    g, fit = _fork_graph((100.0, 20.0), extra_stub=False)
+    assert 230.0 <= fit.coverage_deg < 290.0 and abs(fit.radius - 8.0) < 1.0
+    assert kp._open_ends(g, {0, 1}, fit)
+    assert not kp._open_ends(g, {0, 2}, fit)  # an arc and the stroke itself
+    g, fit = _fork_graph((100.0, 110.0), extra_stub=False)
+    assert not kp._open_ends(g, {0, 1}, fit)  # the third stroke ends inside the ring
+    g, fit = _fork_graph((100.0, 20.0), extra_stub=True)
+    assert not kp._open_ends(g, {0, 1}, fit)
+
+
+def test_a_joined_component_closes_its_broken_circles_as_any_other() -> None:
+    """A component parsed again with a join drawn in is read as _parse_colour reads one: a
+    circle's arc that the frame shows inked the rest of the way round is a circle. Read as
+    a leftover, the join's parse had fewer circles than the parse before it and was refused
+    (see _gains_headed_arrow)."""
+    rgb = np.tile(np.array([170, 120, 80], np.uint8), (120, 120, 1))
+    cv2.circle(rgb, (60, 60), 30, (30, 110, 230), 3)
+    mask = np.zeros((120, 120), np.uint8)
+    cv2.ellipse(mask, (60, 60), (30, 30), 0, 0, 250, 1, 3)  # the mask lost 110 degrees of it
+    parts = kp._parse_joined(mask, np.array([90.0, 60.0]), rgb, None, DEFAULT_PALETTE.entry("blue"), kp.KeypointConfig())
+    assert len(parts.circles) == 1 and not parts.leftovers
+    (circle,) = parts.circles
+    assert np.hypot(circle.center[0] - 60, circle.center[1] - 60) < 2.0 and abs(circle.radius - 30) < 2.0
+
+
+@pytest.mark.parametrize("seed, idx, style, before, px", [
+    (3, 38, "loose", {"OPEN_RING_COVERAGE_SLACK_DEG": 0.0}, 3.0),
+    (30, 42, "geometric", {"OPEN_RING_COVERAGE_SLACK_DEG": 0.0}, 6.0),
+    (76, 12, "loose", {"HEAD_GAP_SPECKLE_MAX_PX": 0}, 3.0)])
+def test_benchmark_thin_arrows_from_an_open_ring_or_circle(bench_backgrounds, seed: int, idx: int, style: str,
+                                                           before: dict[str, Any], px: float) -> None:
+    """Thin pens (2-3 px) whose tail ring (Loose 3/38, Geometric 30/42) or circle (Loose
+    76/12) the mask shows open, forking off the shaft's end: the trace stopped at the fork
+    (an overlap, or a headless shaft) and the arrow was lost. 76/12's head, a piece past a
+    faint gap, was joined but the join refused: the shaft ran beside pink JPEG flecks along
+    98 % of it, taken for another colour's stroke it was the fringe of."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), before, px)
+
+
+def test_other_colours_speckle_beside_a_joined_shaft_is_no_stroke() -> None:
+    """A joined shaft beside another colour's stroke lies along it; beside flecks of that
+    colour no larger than HEAD_GAP_SPECKLE_MAX_PX, it does not."""
+    path = np.stack([np.arange(10.0, 90.0), np.full(80, 50.0)], axis=1)
+    others = np.zeros((100, 100), np.uint8)
+    others[54:56, 5:95] = 1  # a 2 px stroke, 4 px off the shaft
+    assert kp._share_beside(path, others) == 1.0
+    flecks = np.zeros_like(others)
+    for x in range(5, 95, 6):
+        flecks[53:56, x:x + 3] = 1  # 9 px flecks
+    assert kp._share_beside(path, flecks) == 0.0
