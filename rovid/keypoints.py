@@ -1567,12 +1567,15 @@ def _troubles(parts: _Parts, config: KeypointConfig) -> int:
     return len(parts.warnings) + long
 
 
-# A component read as nothing is parsed again without speckle only at this half-width (px)
-# and up. At 1.5 the teal fringe of a green ring over a dark blue block became a false blue
-# circle (Geometric 2/10); from 2.5 rather than 3 over seeds 0-121, two Geometric sketches
-# are read, none lost: a green arrow joined up by a dark green disc's rim (105/8), a blue
-# rotation arrow across a dark blue block (89/25).
-UNREAD_RETRY_MIN_HW = 2.5
+# A component read as nothing is parsed again without speckle from this half-width (px) up.
+# From 2.5 rather than 3, over seeds 0-121, two Geometric sketches were read, none lost: a
+# green arrow joined up by a dark green disc's rim (105/8), a blue rotation arrow across a
+# dark blue block (89/25). At 1.5 then, the teal fringe of a green ring over a dark blue block
+# became a false blue circle (Geometric 2/10); since other changes it no longer does, and
+# from 1.5 (every pen the speckle retry takes, SPECKLE_MIN_HW) three more are read, none
+# lost: thin green arrows over green objects whose speckle hid them (Loose 64/23, 103/50)
+# and Geometric 91/5.
+UNREAD_RETRY_MIN_HW = 1.5
 
 
 def _unread(parts: _Parts) -> bool:

@@ -2491,3 +2491,17 @@ def test_other_colours_speckle_beside_a_joined_shaft_is_no_stroke() -> None:
     for x in range(5, 95, 6):
         flecks[53:56, x:x + 3] = 1  # 9 px flecks
     assert kp._share_beside(path, flecks) == 0.0
+
+
+@pytest.mark.parametrize("seed, idx, style, px", [(64, 23, "loose", 3.0), (103, 50, "loose", 7.0),
+                                                  (91, 5, "geometric", 3.0)])
+def test_benchmark_thin_pens_read_as_nothing_are_parsed_again_without_speckle(bench_backgrounds, seed: int, idx: int,
+                                                                             style: str, px: float) -> None:
+    """Loose 64/23 and 103/50: thin green arrows (2.6 and 4.2 px pens) over green objects
+    whose speckle clung to the strokes, so each component read as nothing; only pens of
+    half-width 2.5 px and up were parsed again without the speckle. Now every pen the
+    speckle retry takes is, and every symbol is read (103/50's tail, on a speckled disc,
+    within 7 px). Geometric 91/5 (a 12.7 px green arrow over speckled clutter, its
+    component read as nothing, the sketch an error) is read too."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"UNREAD_RETRY_MIN_HW": 2.5}, px)
+
