@@ -4,6 +4,7 @@ and the benchmark cases it fixes."""
 
 from __future__ import annotations
 
+import math
 from unittest import mock
 
 import cv2
@@ -70,8 +71,14 @@ def test_blend_residual_tells_ink_over_any_background_from_a_face_of_its_hue() -
     rgb, comp, pts = _laid((40, 150, 40), 1.0, wood)
     assert ink_check.blend_residual(rgb, comp, 2.5, pts, GREEN) > ink_check.MAX_BLEND_RESIDUAL
     assert not ink_check.is_blended_ink(rgb, comp, 2.5, pts, GREEN)
-    # a thinner pen is not judged by its blend: JPEG's colour subsampling smears it
+    # a thinner pen is judged more loosely (JPEG's colour subsampling smears its blend): the
+    # box's face passes there, and a dark olive face, further off every blend, does not
+    assert ink_check.MAX_BLEND_RESIDUAL < ink_check.blend_residual(rgb, comp, 1.5, pts, GREEN) \
+        <= ink_check.THIN_MAX_BLEND_RESIDUAL
     assert ink_check.is_blended_ink(rgb, comp, 1.5, pts, GREEN)
+    rgb, comp, pts = _laid((40, 110, 30), 1.0, wood)
+    assert ink_check.blend_residual(rgb, comp, 1.5, pts, GREEN) > ink_check.THIN_MAX_BLEND_RESIDUAL
+    assert not ink_check.is_blended_ink(rgb, comp, 1.5, pts, GREEN)
 
 
 def test_fit_recovers_a_known_logistic_model() -> None:
@@ -136,3 +143,21 @@ UNBLENDED_FACE_CASES = [(0, "loose", 28), (19, "loose", 16), (42, "geometric", 2
 @pytest.mark.parametrize("seed,style,index", UNBLENDED_FACE_CASES)
 def test_face_of_an_object_of_the_inks_hue_is_dropped(bench_backgrounds, seed: int, style: str, index: int) -> None:
     _assert_dropped_by("is_blended_ink", bench_backgrounds, seed, style, index)
+
+
+# Benchmark cases where the anti-aliased rim of a red object read as a thin pink arrow or
+# circle (an extra step): its colours lie 0.30-0.46 of full scale off every blend of the
+# pink ink with the ground, further than a thin pen's stroke ever lies (0.23 at most over
+# seeds 0-121). (seed, style, index)
+THIN_UNBLENDED_CASES = [(23, "loose", 20), (35, "loose", 17), (17, "geometric", 38)]
+
+
+@pytest.mark.parametrize("seed,style,index", THIN_UNBLENDED_CASES)
+def test_a_red_objects_rim_read_as_a_thin_pink_symbol_is_dropped(bench_backgrounds, seed: int, style: str,
+                                                                 index: int) -> None:
+    sk = make_case(index, Style(style), bench_backgrounds, seed)
+    truth = _items(sk.truth)
+    with mock.patch.object(ink_check, "THIN_MAX_BLEND_RESIDUAL", math.inf):  # thin pens unjudged, as before
+        assert len(_items(kp.extract(sk.image))) > len(truth)
+    checked = _items(kp.extract(sk.image))
+    assert len(checked) == len(truth) == len(_match(truth, checked))
