@@ -1979,6 +1979,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     sub = comp[y0:int(cy) + r + 2, x0:int(cx) + r + 2]
     painted = np.zeros_like(sub)
     far = pts[np.hypot(*(pts - g.nodes[n].xy).T) > 0.55 * size]  # the shaft beyond the triangle's base
+    pen = hw  # the half-width (px) the head's width is judged against
     if len(far) > 1:
         # painted as wide as it is there: a hand's stroke widens where it slows, and a pen
         # wider than the component's median leaves slivers that make the head look hollow
@@ -1986,6 +1987,7 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
         local = float(np.median(cv2.distanceTransform(sub, cv2.DIST_L2, 3)[at[:, 1], at[:, 0]])) if len(at) else hw
         cv2.polylines(painted, [np.round(far - 0.5 - (x0, y0)).astype(np.int32)], False, 1,
                       max(1, int(round(2 * max(hw, local) + 3))))
+        pen = _head_pen(g, n, shaft, hw, local)
     near = np.zeros_like(sub)
     cv2.circle(near, (int(cx) - x0, int(cy) - y0), r, 1, -1)
     piece = (sub & near & (1 - painted)).astype(np.uint8)
@@ -2002,8 +2004,8 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     # ends being a little wider too; a solid one (a small triangle whose corners JPEG or a
     # pale background thinned) a little less so, and it scores lower: a tail dot at the
     # other end must not tie with it
-    bare = 4 * hw + 2 if solidity >= 0.85 else 5 * hw + 2
-    if solidity < 0.8 or width < (bare if not forked else 2 * hw + 5):
+    bare = 4 * pen + 2 if solidity >= 0.85 else 5 * pen + 2
+    if solidity < 0.8 or width < (bare if not forked else 2 * pen + 5):
         return None
     roundness = _roundness(shape)
     if roundness > DOT_ROUNDNESS and hw <= THIN_DOT_MAX_HW:
@@ -2014,6 +2016,15 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
     behind = pts[min(int(np.searchsorted(s, 0.5 * size)), len(pts) - 1)]  # behind the triangle's base
     tip = _triangle_tip(tri.reshape(-1, 2).astype(np.float64), behind, forward)
     return _Head(n, shaft, tip, score * min(1.0, solidity), roundness)
+
+
+def _head_pen(g: Graph, n: int, shaft: int, hw: float, local: float) -> float:
+    """The half-width (px) a small filled head at node n is judged against: the shaft's own
+    near it (local, px: its ink's depth there) where that is thinner than the component's
+    (hw), whose blend with a warm or dark ground widened it elsewhere (thin pink pens over
+    wood measure 4.5 px for 2-4), unless the shaft's other end is a thick blob: that is the
+    head, and this end a tail dot (Geometric 34/54, read backwards so)."""
+    return hw if g.nodes[g.other(shaft, n)].kind == "blob" else min(hw, local)
 
 
 BARE_HEAD_MAX_TURN_DEG = 45.0  # a shaft leaving a small filled head turns less than this within 1.2 head lengths

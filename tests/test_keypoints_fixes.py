@@ -2505,3 +2505,37 @@ def test_benchmark_thin_pens_read_as_nothing_are_parsed_again_without_speckle(be
     component read as nothing, the sketch an error) is read too."""
     _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"UNREAD_RETRY_MIN_HW": 2.5}, px)
 
+
+
+def _component_pen(g: kp.Graph, n: int, shaft: int, hw: float, local: float) -> float:
+    """kp._head_pen as it was: the component's pen, whatever the shaft measures."""
+    return hw
+
+
+@pytest.mark.parametrize("seed, idx, style, px", [(24, 48, "geometric", 5.0), (39, 12, "geometric", 3.0),
+                                                  (64, 12, "geometric", 3.0), (73, 26, "geometric", 6.0),
+                                                  (73, 47, "geometric", 6.0), (101, 17, "geometric", 5.0),
+                                                  (107, 30, "geometric", 12.0)])
+def test_benchmark_small_filled_heads_judged_against_their_own_shafts_pen(bench_backgrounds, seed: int, idx: int,
+                                                                         style: str, px: float) -> None:
+    """Small filled heads of thin pens (2.6-4.3 px; 24/48 and 73/26 thin shafts of wider
+    strokes) over warm or dark ground, whose blend widened the component's measured pen
+    (4.5 px half-width for a 2.6 px pen, 107/30): a bare shaft end must be 4-5 pens wide to
+    be a head, and these 13-22 px triangles were not, so the stroke was warned about as
+    headless. Judged against the shaft's own depth near the head, every symbol is read
+    (107/30's tip, a blurred head, within 12 px)."""
+    _assert_read_only_now(make_case(idx, Style(style), bench_backgrounds, seed), {"_head_pen": _component_pen}, px)
+
+
+def test_a_head_is_judged_against_the_shafts_own_pen_unless_a_blob_ends_it() -> None:
+    """The shaft's depth near the head stands for the pen where it is thinner than the
+    component's; not where the shaft's other end is a thick blob (the head: this end is its
+    tail dot), nor where the shaft is wider there."""
+    nodes = [kp.Node("end", np.array([0.0, 0.0])), kp.Node("end", np.array([50.0, 0.0])),
+             kp.Node("blob", np.array([50.0, 0.0]), np.zeros((1, 2)))]
+    line = np.linspace([0.0, 0.0], [50.0, 0.0], 51)
+    free = kp.Graph(nodes, [kp.Edge(0, 1, line)], 2.5)
+    blobbed = kp.Graph(nodes, [kp.Edge(0, 2, line)], 2.5)
+    assert kp._head_pen(free, 0, 0, 2.5, 1.9) == 1.9
+    assert kp._head_pen(free, 0, 0, 2.5, 3.2) == 2.5
+    assert kp._head_pen(blobbed, 0, 0, 2.5, 1.9) == 2.5
