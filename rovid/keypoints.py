@@ -2019,11 +2019,11 @@ def _small_filled_head(g: Graph, comp: np.ndarray, n: int, inc: list[int]) -> _H
 
 
 def _head_pen(g: Graph, n: int, shaft: int, hw: float, local: float) -> float:
-    """The half-width (px) a small filled head at node n is judged against: the shaft's own
-    near it (local, px: its ink's depth there) where that is thinner than the component's
-    (hw), whose blend with a warm or dark ground widened it elsewhere (thin pink pens over
-    wood measure 4.5 px for 2-4), unless the shaft's other end is a thick blob: that is the
-    head, and this end a tail dot (Geometric 34/54, read backwards so)."""
+    """The half-width (px) a small filled head at node n is judged against: local, the depth
+    (px) of the shaft's ink near the head, where that is less than the component's pen hw
+    (which the blend with a warm or dark ground widened elsewhere: thin pink pens over wood
+    measure 4.5 px for 2-4); but hw where the shaft's other end is a thick blob, for that is
+    the head and this end its tail dot (Geometric 34/54 was read backwards so)."""
     return hw if g.nodes[g.other(shaft, n)].kind == "blob" else min(hw, local)
 
 
@@ -3759,7 +3759,7 @@ def _share_beside(path: np.ndarray, others: np.ndarray) -> float:
     x0, y0 = max(0, int(path[:, 0].min()) - r), max(0, int(path[:, 1].min()) - r)
     x1, y1 = min(w, int(path[:, 0].max()) + r + 1), min(h, int(path[:, 1].max()) + r + 1)
     crop = np.ascontiguousarray(others[y0:y1, x0:x1])
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
     big = stats[:, cv2.CC_STAT_AREA] >= HEAD_GAP_SPECKLE_MAX_PX
     big[0] = False
     near = _dilate_near(big[labels].view(np.uint8), r)

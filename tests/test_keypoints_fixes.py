@@ -2482,7 +2482,7 @@ def test_benchmark_thin_arrows_from_an_open_ring_or_circle(bench_backgrounds, se
 
 def test_other_colours_speckle_beside_a_joined_shaft_is_no_stroke() -> None:
     """A joined shaft beside another colour's stroke lies along it; beside flecks of that
-    colour no larger than HEAD_GAP_SPECKLE_MAX_PX, it does not."""
+    colour smaller than HEAD_GAP_SPECKLE_MAX_PX, it does not."""
     path = np.stack([np.arange(10.0, 90.0), np.full(80, 50.0)], axis=1)
     others = np.zeros((100, 100), np.uint8)
     others[54:56, 5:95] = 1  # a 2 px stroke, 4 px off the shaft
