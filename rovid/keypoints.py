@@ -931,12 +931,15 @@ def drop_dull_speckle(comp: np.ndarray, rgb: np.ndarray, dt: np.ndarray, hw: flo
         return comp
     keep = comp & (1 - odd)
     keep |= comp & cv2.dilate(keep, np.ones((3, 3), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(keep, connectivity=8)
-    small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_area)
-    small = small[small > 0]
-    if len(small):
-        keep[np.isin(labels, small)] = 0
-    return keep
+    return _without_pieces_under(keep, min_area)
+
+
+def _without_pieces_under(mask: np.ndarray, min_px: int) -> np.ndarray:
+    """A 0/1 mask without its 8-connected pieces of fewer than min_px pixels (a new array)."""
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= min_px
+    big[0] = False  # the background
+    return big[labels].view(np.uint8)
 
 
 NOTCH_CLOSE_MIN_HW = 3.0  # components drawn with at least this half-width are closed with a 5x5 square
@@ -3758,11 +3761,8 @@ def _share_beside(path: np.ndarray, others: np.ndarray) -> float:
     r = HEAD_GAP_BESIDE_PX
     x0, y0 = max(0, int(path[:, 0].min()) - r), max(0, int(path[:, 1].min()) - r)
     x1, y1 = min(w, int(path[:, 0].max()) + r + 1), min(h, int(path[:, 1].max()) + r + 1)
-    crop = np.ascontiguousarray(others[y0:y1, x0:x1])
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
-    big = stats[:, cv2.CC_STAT_AREA] >= HEAD_GAP_SPECKLE_MAX_PX
-    big[0] = False
-    near = _dilate_near(big[labels].view(np.uint8), r)
+    strokes = _without_pieces_under(np.ascontiguousarray(others[y0:y1, x0:x1]), HEAD_GAP_SPECKLE_MAX_PX)
+    near = _dilate_near(strokes, r)
     xs = np.clip(path[:, 0].astype(int) - x0, 0, x1 - x0 - 1)
     ys = np.clip(path[:, 1].astype(int) - y0, 0, y1 - y0 - 1)
     return float(np.mean(near[ys, xs] > 0))
