@@ -3283,14 +3283,18 @@ def _gap_growth(inked: np.ndarray, flat: np.ndarray) -> np.ndarray:
 
 
 def _parse_boxed(comp: np.ndarray, box: tuple[int, int, int, int], config: KeypointConfig, rgb: np.ndarray | None,
-                 others: np.ndarray | None, entry: PaletteEntry) -> _Parts:
+                 others: np.ndarray | None, entry: PaletteEntry, mask: np.ndarray) -> _Parts:
     """parse_component for a component crop (with a 3 px zero border) of the box (x, y, w, h,
-    image px), with the frame (rgb) and the other colours' ink (others: their mask) cut out
-    around it the same way, where they are given."""
+    image px) of the colour's mask, with the frame (rgb) and the other colours' ink (others:
+    their mask) cut out around it the same way, where they are given; in a frame, leftover
+    arcs of circles that blending broke are closed (_close_broken_circles)."""
     x, y, w, h = box
     crop = None if rgb is None else cv2.copyMakeBorder(rgb[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_REPLICATE)
     near = None if others is None else cv2.copyMakeBorder(others[y:y + h, x:x + w], 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
-    return parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near, entry)
+    parts = parse_component(comp, np.array([x - 3.0, y - 3.0]), config, crop, near, entry)
+    if rgb is not None and parts.leftovers:
+        _close_broken_circles(parts, rgb, mask, config)
+    return parts
 
 
 def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
@@ -3322,9 +3326,7 @@ def _parse_colour(mask: np.ndarray, entry: PaletteEntry, config: KeypointConfig,
         if max(w, h) <= config.digit_max_size_px:
             small.append((region, comp))
             continue
-        parts = _parse_boxed(comp, (x, y, w, h), config, rgb, others, entry)
-        if rgb is not None and parts.leftovers:
-            _close_broken_circles(parts, rgb, mask, config)
+        parts = _parse_boxed(comp, (x, y, w, h), config, rgb, others, entry, mask)
         parsed.append(parts)
         small += [(_mark_region(mark, x - 3, y - 3), mark) for mark in parts.marks]
     if rgb is not None:
@@ -3726,10 +3728,7 @@ def _parse_joined(mask: np.ndarray, at: np.ndarray, rgb: np.ndarray, others: np.
     lab = labels[y, x]
     bx, by, bw, bh = (int(v) for v in stats[lab, :4])
     comp = cv2.copyMakeBorder((labels[by:by + bh, bx:bx + bw] == lab).astype(np.uint8), 3, 3, 3, 3, cv2.BORDER_CONSTANT, value=0)
-    parts = _parse_boxed(comp, (bx, by, bw, bh), config, rgb, others, entry)
-    if parts.leftovers:
-        _close_broken_circles(parts, rgb, mask, config)
-    return parts
+    return _parse_boxed(comp, (bx, by, bw, bh), config, rgb, others, entry, mask)
 
 
 HEAD_GAP_BESIDE_PX = 6  # a joined arrow whose shaft runs this near (px) another colour's ink ...
